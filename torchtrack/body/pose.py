@@ -1,0 +1,52 @@
+"""Reference poses."""
+from __future__ import annotations
+
+import math
+
+import torch
+
+from .dofs import NUM_DOFS
+from .shape import BodyShape
+
+#: Height of the ankle joint above the floor for a standing adult (mm).
+ANKLE_HEIGHT_MM = 80.0
+
+
+def canonical_pose(shape: BodyShape | None = None, heading: float | torch.Tensor = 0.0,
+                   translation=None, arm_abduction: float = 0.2,
+                   dtype=torch.float64, device=None) -> torch.Tensor:
+    """The upright standing pose: arms hanging at the sides, legs straight, feet down.
+
+    The all-zero pose is not a standing pose in this model (its upper arms point backwards):
+    the arms hang down at shoulder y-angles -pi/2 (left) and +pi/2 with a twist of pi (right),
+    mirror images of each other, abducted by ``arm_abduction`` so that they clear the torso.
+
+    Args:
+        shape: the body, used for the default height (legs straight, ankles
+            :data:`ANKLE_HEIGHT_MM` above the floor z = 0); default :meth:`BodyShape.default`.
+        heading: rotation about the world z axis (rad); at 0 the body faces +x, its left is +y.
+            A tensor [N] gives N poses.
+        translation: pelvis position (x, y, z) in mm, [3] or [N, 3]; default (0, 0, leg length
+            + ankle height).
+        arm_abduction: shoulder abduction (rad) of both arms.
+    Returns:
+        [31] framework-order pose, or [N, 31] when heading or translation is batched.
+    """
+    shape = BodyShape.default() if shape is None else shape
+    heading = torch.as_tensor(heading, dtype=dtype, device=device)
+    if translation is None:
+        leg = float(max(shape.lengths[2] + shape.lengths[3], shape.lengths[6] + shape.lengths[7]))
+        translation = torch.tensor([0.0, 0.0, leg + ANKLE_HEIGHT_MM], dtype=dtype, device=device)
+    translation = torch.as_tensor(translation, dtype=dtype, device=device)
+    if translation.shape[-1] != 3:
+        raise ValueError(f"expected translation [3] or [N, 3], got {list(translation.shape)}")
+    batch = torch.broadcast_shapes(heading.shape, translation.shape[:-1])
+    pose = torch.zeros(*batch, NUM_DOFS, dtype=dtype, device=device)
+    pose[..., 2] = heading
+    pose[..., 3:6] = translation
+    pose[..., 16] = arm_abduction
+    pose[..., 17] = -math.pi / 2
+    pose[..., 22] = arm_abduction
+    pose[..., 23] = math.pi / 2
+    pose[..., 24] = math.pi
+    return pose
