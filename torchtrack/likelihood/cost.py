@@ -1,0 +1,214 @@
+"""`PoseCost`: the framework's edge + silhouette cost of particles, batched.
+
+cost(particles [N, 31]) -> [N], lower is better:
+
+    edge mean of (1 - E)^2  +  silhouette mean of (1 - F)
+
+each mean pooled over every in-image sample of every view and cone (bodytrack
+``TrackingModel``/``ImageMeasurements``; DESIGN.md section 5). Pixel lookups read
+``map[int(v + 0.5), int(u + 0.5)]`` with C truncation, as the framework does, and samples
+outside the image are left out of both sums (not counted). With ``lookup="nearest"`` (default,
+exact) the rounding cuts the gradient with respect to the pose; ``lookup="bilinear"`` is the
+smooth mode (bilinear interpolation of the maps at the sample points), differentiable
+everywhere except where a sample crosses the image border.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from torchtrack.body.geometry import self_intersecting
+from torchtrack.body.model import BodyModel, BodyState, check_pose
+from torchtrack.cameras import Cameras
+
+from .samples import SampleSet, sample_points
+from .trapezoids import cone_trapezoids
+
+
+@dataclass(frozen=True)
+class CostTerms:
+    """The parts of the cost of N particles (each [N]).
+
+    Attributes:
+        edge: edge mean, in [0, 1].
+        silhouette: silhouette mean, in [0, 1].
+        valid: bool, the framework's geometry test passed (True everywhere when disabled).
+        edge_count, silhouette_count: in-image samples (long).
+        bidirectional: the two-way silhouette term, or None when disabled.
+        limit: the joint-limit penalty, or None when disabled.
+        total: the cost the optimisers see.
+    """
+
+    edge: torch.Tensor
+    silhouette: torch.Tensor
+    valid: torch.Tensor
+    edge_count: torch.Tensor
+    silhouette_count: torch.Tensor
+    bidirectional: torch.Tensor | None
+    limit: torch.Tensor | None
+    total: torch.Tensor
+
+    @property
+    def overlap(self) -> torch.Tensor:
+        """[N] the paper's overlap measure O_n = 2 - (edge + silhouette); 2 is perfect."""
+        return 2.0 - (self.edge + self.silhouette)
+
+
+def _check_maps(observation, cameras: Cameras) -> tuple[torch.Tensor, torch.Tensor]:
+    edges, fg = observation.edges, observation.foreground
+    V = cameras.num_views
+    for name, m in (("edges", edges), ("foreground", fg)):
+        if m.dim() != 4 or m.shape[0] != V or m.shape[1] != 1:
+            raise ValueError(f"PoseCost: expected observation.{name} [V, 1, H, W] with V = {V}, "
+                             f"got {list(m.shape)}")
+    if edges.shape != fg.shape:
+        raise ValueError(f"PoseCost: edges {list(edges.shape)} and foreground {list(fg.shape)} differ")
+    H, W = edges.shape[-2:]
+    sizes = cameras.image_size.tolist()
+    if any(tuple(s) != (W, H) for s in sizes):
+        raise ValueError(f"PoseCost: maps are {W}x{H} but the cameras expect {sizes} (width, height)")
+    return edges, fg
+
+
+def lookup_nearest(maps: torch.Tensor, uv: torch.Tensor, valid: torch.Tensor):
+    """The framework's pixel read ``map[int(v + 0.5), int(u + 0.5)]``.
+
+    Args:
+        maps: [V, H, W] values.
+        uv: [N, V, P, 2] pixels; valid: [N, V, P] bool.
+    Returns:
+        (values [N, V, P], inside [N, V, P] bool: valid and on the image).
+    """
+    V, H, W = maps.shape
+    col = torch.trunc(uv[..., 0] + 0.5)
+    row = torch.trunc(uv[..., 1] + 0.5)
+    inside = valid & (col >= 0) & (col < W) & (row >= 0) & (row < H)
+    offset = torch.arange(V, device=maps.device).mul_(H * W).view(1, V, 1)
+    index = (row.clamp(0, H - 1).long() * W + col.clamp(0, W - 1).long()) + offset
+    return maps.reshape(-1)[index], inside
+
+
+def lookup_bilinear(maps: torch.Tensor, uv: torch.Tensor, valid: torch.Tensor):
+    """Bilinear reads of the maps (smooth mode); same signature as :func:`lookup_nearest`."""
+    V, H, W = maps.shape
+    N, _, P, _ = uv.shape
+    inside = valid & (uv[..., 0] > -0.5) & (uv[..., 0] < W - 0.5) & (uv[..., 1] > -0.5) & (uv[..., 1] < H - 0.5)
+    scale = uv.new_tensor([2.0 / max(W - 1, 1), 2.0 / max(H - 1, 1)])
+    grid = (uv * scale - 1.0).transpose(0, 1)                         # [V, N, P, 2]
+    values = torch.nn.functional.grid_sample(maps.unsqueeze(1).to(uv.dtype), grid, mode="bilinear",
+                                             padding_mode="border", align_corners=True)
+    return values[:, 0].transpose(0, 1), inside                       # [N, V, P]
+
+
+def _pooled_mean(err: torch.Tensor, inside: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Sum of err over inside samples / their count, per particle; 1 where none is inside."""
+    w = inside.to(err.dtype)
+    count = w.flatten(1).sum(1)
+    total = (err * w).flatten(1).sum(1)
+    return torch.where(count > 0, total / count.clamp(min=1), torch.ones_like(total)), count.long()
+
+
+class PoseCost(nn.Module):
+    """The framework's likelihood as a cost on particles: ``cost(particles [N, 31]) -> [N]``.
+
+    Args:
+        model: the body model (its device and dtype are used; cameras and maps are converted).
+        cameras: the V cameras of the observation.
+        observation: any object with ``edges`` and ``foreground`` [V, 1, H, W] in [0, 1]
+            (an :class:`~torchtrack.observe.Observation`).
+        edge_step, silhouette_step: sample spacing in pixels (framework: 5 and 10).
+        min_segments: minimum segments per side / grid direction (framework: 4).
+        lookup: ``"nearest"`` (the framework's rounding, default) or ``"bilinear"`` (smooth).
+        reject_invalid: apply the framework's geometry test (forearms against the torso, shins
+            against each other); failing poses get ``invalid_penalty`` added (the framework
+            rejects them outright with log-likelihood -1e10; a finite penalty keeps an order
+            among rejected particles, which helps a search that starts inside them).
+        invalid_penalty: added to the cost of rejected poses (default 10, the cost is <= 2).
+        bidirectional_weight: weight of the optional two-way silhouette term (off at 0),
+            computed with the soft rasteriser at ``render_size`` (H, W).
+        limit_weight: weight of the optional joint-limit penalty (off at 0): the squared
+            excess beyond ``limits`` (lower [31], upper [31]; default the model's anatomical
+            limits), in radians (mm / 1000 for the translation).
+    """
+
+    def __init__(self, model: BodyModel, cameras: Cameras, observation, *, edge_step: float = 5.0,
+                 silhouette_step: float = 10.0, min_segments: int = 4, lookup: str = "nearest",
+                 reject_invalid: bool = True, invalid_penalty: float = 10.0,
+                 bidirectional_weight: float = 0.0, render_size: tuple[int, int] = (60, 80),
+                 render_tau: float = 1.0, limit_weight: float = 0.0, limits=None):
+        super().__init__()
+        if lookup not in ("nearest", "bilinear"):
+            raise ValueError(f"PoseCost: lookup must be 'nearest' or 'bilinear', got {lookup!r}")
+        if not isinstance(cameras, Cameras):
+            raise TypeError(f"PoseCost: expected Cameras, got {type(cameras).__name__}")
+        edges, fg = _check_maps(observation, cameras)
+        self.model = model
+        dtype, device = model.dtype, model.device
+        self.cameras = cameras.to(device=device, dtype=dtype)
+        self.register_buffer("edges", edges[:, 0].to(device=device, dtype=dtype), persistent=False)
+        self.register_buffer("foreground", fg[:, 0].to(device=device, dtype=dtype), persistent=False)
+        self.edge_step, self.silhouette_step, self.min_segments = edge_step, silhouette_step, min_segments
+        self.lookup = lookup
+        self.reject_invalid, self.invalid_penalty = reject_invalid, invalid_penalty
+        self.bidirectional_weight, self.render_size, self.render_tau = bidirectional_weight, render_size, render_tau
+        self.limit_weight = limit_weight
+        if limits is None:
+            from torchtrack.body.dofs import default_limits
+            limits = default_limits(dtype=dtype, device=device)
+        lo, hi = (torch.as_tensor(x, dtype=dtype, device=device) for x in limits)
+        self.register_buffer("limit_lower", lo, persistent=False)
+        self.register_buffer("limit_upper", hi, persistent=False)
+        self._fg_small = None
+
+    # --------------------------------------------------------------- stages
+    def samples(self, state: BodyState) -> SampleSet:
+        """Sample points of the posed body in every view (see :mod:`.samples`)."""
+        traps = cone_trapezoids(state, self.cameras)
+        return sample_points(traps, self.edge_step, self.silhouette_step, self.min_segments)
+
+    def terms(self, particles: torch.Tensor) -> CostTerms:
+        """All cost terms of ``particles`` [N, 31] (framework order)."""
+        particles = check_pose(particles)
+        state = self.model(particles.to(self.edges.dtype))
+        s = self.samples(state)
+        look = lookup_nearest if self.lookup == "nearest" else lookup_bilinear
+        e, e_in = look(self.edges, s.edge_uv, s.edge_valid)
+        f, f_in = look(self.foreground, s.sil_uv, s.sil_valid)
+        edge, n_edge = _pooled_mean((1.0 - e) ** 2, e_in)
+        sil, n_sil = _pooled_mean(1.0 - f, f_in)
+        total = edge + sil
+        if self.reject_invalid:
+            valid = ~self_intersecting(state)
+            total = total + self.invalid_penalty * (~valid).to(total.dtype)
+        else:
+            valid = torch.ones_like(edge, dtype=torch.bool)
+        bidir = None
+        if self.bidirectional_weight > 0:
+            bidir = self._bidirectional(state)
+            total = total + self.bidirectional_weight * bidir
+        limit = None
+        if self.limit_weight > 0:
+            scale = torch.ones_like(self.limit_lower)
+            scale[3:6] = 1e-3
+            excess = (torch.relu(self.limit_lower - particles) + torch.relu(particles - self.limit_upper)) * scale
+            limit = (excess ** 2).sum(1)
+            total = total + self.limit_weight * limit
+        return CostTerms(edge, sil, valid, n_edge, n_sil, bidir, limit, total)
+
+    def _bidirectional(self, state: BodyState) -> torch.Tensor:
+        from torchtrack.render import bidirectional_silhouette_error, downsample_mask, render_silhouettes
+        if self._fg_small is None:
+            self._fg_small = downsample_mask(self.foreground.unsqueeze(1), self.render_size)
+        rendered = render_silhouettes(state, self.cameras, size=self.render_size, tau=self.render_tau)
+        return bidirectional_silhouette_error(rendered, self._fg_small)
+
+    def forward(self, particles: torch.Tensor) -> torch.Tensor:
+        """[N, 31] particles -> [N] cost (lower is better)."""
+        return self.terms(particles).total
+
+    def extra_repr(self) -> str:
+        return (f"views={self.cameras.num_views}, size={tuple(self.edges.shape[-2:])}, lookup={self.lookup!r}, "
+                f"reject_invalid={self.reject_invalid}, bidirectional_weight={self.bidirectional_weight}")
