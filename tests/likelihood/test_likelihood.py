@@ -171,7 +171,7 @@ def test_bilinear_mode_is_close_and_differentiable(scene):
     smooth = PoseCost(model, cams, obs, lookup="bilinear", reject_invalid=False)
     pose = torch.tensor(lk["poses"][60:61]).requires_grad_(True)
     c = smooth(pose)
-    assert abs(float(c) - float(exact(pose.detach()))) < 0.05
+    assert abs(float(c.detach()) - float(exact(pose.detach()))) < 0.05
     c.sum().backward()
     assert torch.isfinite(pose.grad).all() and pose.grad.abs().sum() > 0
 

@@ -24,6 +24,7 @@ from torchtrack.body.geometry import self_intersecting
 from torchtrack.body.model import BodyModel, BodyState, check_pose
 from torchtrack.cameras import Cameras
 
+from . import fused
 from .samples import SampleSet, sample_points
 from .trapezoids import cone_trapezoids
 
@@ -138,7 +139,8 @@ class PoseCost(nn.Module):
                  silhouette_step: float = 10.0, min_segments: int = 4, lookup: str = "nearest",
                  reject_invalid: bool = True, invalid_penalty: float = 10.0,
                  bidirectional_weight: float = 0.0, render_size: tuple[int, int] = (60, 80),
-                 render_tau: float = 1.0, limit_weight: float = 0.0, limits=None):
+                 render_tau: float = 1.0, limit_weight: float = 0.0, limits=None,
+                 compile: bool = False):
         super().__init__()
         if lookup not in ("nearest", "bilinear"):
             raise ValueError(f"PoseCost: lookup must be 'nearest' or 'bilinear', got {lookup!r}")
@@ -162,6 +164,14 @@ class PoseCost(nn.Module):
         self.register_buffer("limit_lower", lo, persistent=False)
         self.register_buffer("limit_upper", hi, persistent=False)
         self._fg_small = None
+        self._edges_flat = self.edges.reshape(-1)
+        self._fg_flat = self.foreground.reshape(-1)
+        self.compiled = compile
+        if compile:
+            self._edge_core = torch.compile(fused.edge_core, dynamic=True)
+            self._sil_core = torch.compile(fused.silhouette_core, dynamic=True)
+        else:
+            self._edge_core, self._sil_core = fused.edge_core, fused.silhouette_core
 
     # --------------------------------------------------------------- stages
     def samples(self, state: BodyState) -> SampleSet:
@@ -173,12 +183,14 @@ class PoseCost(nn.Module):
         """All cost terms of ``particles`` [N, 31] (framework order)."""
         particles = check_pose(particles)
         state = self.model(particles.to(self.edges.dtype))
-        s = self.samples(state)
-        look = lookup_nearest if self.lookup == "nearest" else lookup_bilinear
-        e, e_in = look(self.edges, s.edge_uv, s.edge_valid)
-        f, f_in = look(self.foreground, s.sil_uv, s.sil_valid)
-        edge, n_edge = _pooled_mean((1.0 - e) ** 2, e_in)
-        sil, n_sil = _pooled_mean(1.0 - f, f_in)
+        if self.lookup == "nearest":
+            edge, n_edge, sil, n_sil = self._nearest_terms(state)
+        else:
+            s = self.samples(state)
+            e, e_in = lookup_bilinear(self.edges, s.edge_uv, s.edge_valid)
+            f, f_in = lookup_bilinear(self.foreground, s.sil_uv, s.sil_valid)
+            edge, n_edge = _pooled_mean((1.0 - e) ** 2, e_in)
+            sil, n_sil = _pooled_mean(1.0 - f, f_in)
         total = edge + sil
         if self.reject_invalid:
             valid = ~self_intersecting(state)
@@ -197,6 +209,19 @@ class PoseCost(nn.Module):
             limit = (excess ** 2).sum(1)
             total = total + self.limit_weight * limit
         return CostTerms(edge, sil, valid, n_edge, n_sil, bidir, limit, total)
+
+    def _nearest_terms(self, state: BodyState):
+        """Exact-framework means and counts through the fused sums of :mod:`.fused`."""
+        traps = cone_trapezoids(state, self.cameras)
+        H, W = self.edges.shape[-2:]
+        e_sum, e_n = fused.edge_sums(traps, self._edges_flat, H, W, self.edge_step,
+                                     self.min_segments, core=self._edge_core)
+        s_sum, s_n = fused.silhouette_sums(traps, self._fg_flat, H, W, self.silhouette_step,
+                                           self.min_segments, core=self._sil_core)
+        one = torch.ones_like(e_sum)
+        edge = torch.where(e_n > 0, e_sum / e_n.clamp(min=1), one)
+        sil = torch.where(s_n > 0, s_sum / s_n.clamp(min=1), one)
+        return edge, e_n.long(), sil, s_n.long()
 
     def _bidirectional(self, state: BodyState) -> torch.Tensor:
         from torchtrack.render import bidirectional_silhouette_error, downsample_mask, render_silhouettes
