@@ -112,6 +112,27 @@ def _pooled_mean(err: torch.Tensor, inside: torch.Tensor) -> tuple[torch.Tensor,
     return torch.where(count > 0, total / count.clamp(min=1), torch.ones_like(total)), count.long()
 
 
+def foreground_points(foreground: torch.Tensor, count: int, threshold: float = 0.5):
+    """A regular subsample of each view's foreground pixels.
+
+    Args:
+        foreground: [V, H, W] in [0, 1].
+        count: M points per view.
+    Returns:
+        (points [V, M, 2] pixel (u, v), valid [V, M] bool; views with fewer foreground pixels
+        than M repeat some, views with none are all invalid).
+    """
+    V, H, W = foreground.shape
+    flat = foreground.reshape(V, -1) > threshold
+    n = flat.sum(1)                                                      # [V]
+    order = torch.argsort((~flat).to(torch.uint8), dim=1, stable=True)   # foreground first
+    pos = (torch.arange(count, device=foreground.device, dtype=torch.float64) + 0.5) / count
+    pick = (pos[None] * n[:, None].double()).long().clamp(max=H * W - 1)   # [V, M]
+    idx = order.gather(1, pick)
+    uv = torch.stack([idx % W, idx // W], -1).to(foreground.dtype)
+    return uv, (n > 0)[:, None].expand(V, count)
+
+
 class PoseCost(nn.Module):
     """The framework's likelihood as a cost on particles: ``cost(particles [N, 31]) -> [N]``.
 
@@ -128,8 +149,10 @@ class PoseCost(nn.Module):
             rejects them outright with log-likelihood -1e10; a finite penalty keeps an order
             among rejected particles, which helps a search that starts inside them).
         invalid_penalty: added to the cost of rejected poses (default 10, the cost is <= 2).
-        bidirectional_weight: weight of the optional two-way silhouette term (off at 0),
-            computed with the soft rasteriser at ``render_size`` (H, W).
+        bidirectional_weight: weight of the optional two-way silhouette term (off at 0): the
+            share of the image foreground that the model leaves uncovered (the one-way term
+            only asks the model to lie inside the foreground), through the soft rasteriser's
+            rule at ``coverage_points`` foreground pixels per view, softness ``render_tau`` px.
         limit_weight: weight of the optional joint-limit penalty (off at 0): the squared
             excess beyond ``limits`` (lower [31], upper [31]; default the model's anatomical
             limits), in radians (mm / 1000 for the translation).
@@ -138,8 +161,8 @@ class PoseCost(nn.Module):
     def __init__(self, model: BodyModel, cameras: Cameras, observation, *, edge_step: float = 5.0,
                  silhouette_step: float = 10.0, min_segments: int = 4, lookup: str = "nearest",
                  reject_invalid: bool = True, invalid_penalty: float = 10.0,
-                 bidirectional_weight: float = 0.0, render_size: tuple[int, int] = (60, 80),
-                 render_tau: float = 1.0, limit_weight: float = 0.0, limits=None,
+                 bidirectional_weight: float = 0.0, coverage_points: int = 256,
+                 render_tau: float = 2.0, limit_weight: float = 0.0, limits=None,
                  compile: bool = False):
         super().__init__()
         if lookup not in ("nearest", "bilinear"):
@@ -155,7 +178,7 @@ class PoseCost(nn.Module):
         self.edge_step, self.silhouette_step, self.min_segments = edge_step, silhouette_step, min_segments
         self.lookup = lookup
         self.reject_invalid, self.invalid_penalty = reject_invalid, invalid_penalty
-        self.bidirectional_weight, self.render_size, self.render_tau = bidirectional_weight, render_size, render_tau
+        self.bidirectional_weight, self.coverage_points, self.render_tau = bidirectional_weight, coverage_points, render_tau
         self.limit_weight = limit_weight
         if limits is None:
             from torchtrack.body.dofs import default_limits
@@ -163,7 +186,7 @@ class PoseCost(nn.Module):
         lo, hi = (torch.as_tensor(x, dtype=dtype, device=device) for x in limits)
         self.register_buffer("limit_lower", lo, persistent=False)
         self.register_buffer("limit_upper", hi, persistent=False)
-        self._fg_small = None
+        self._fg_points = self._fg_point_valid = None
         self._edges_flat = self.edges.reshape(-1)
         self._fg_flat = self.foreground.reshape(-1)
         self.compiled = compile
@@ -224,11 +247,23 @@ class PoseCost(nn.Module):
         return edge, e_n.long(), sil, s_n.long()
 
     def _bidirectional(self, state: BodyState) -> torch.Tensor:
-        from torchtrack.render import bidirectional_silhouette_error, downsample_mask, render_silhouettes
-        if self._fg_small is None:
-            self._fg_small = downsample_mask(self.foreground.unsqueeze(1), self.render_size)
-        rendered = render_silhouettes(state, self.cameras, size=self.render_size, tau=self.render_tau)
-        return bidirectional_silhouette_error(rendered, self._fg_small)
+        """[N] share of the image foreground that the model does not cover.
+
+        The soft rasteriser's rule (sigmoid(-sdf / tau) per projected cone, combined as
+        1 - prod(1 - p)) evaluated at ``coverage_points`` foreground pixels per view (a regular
+        subsample of the foreground, chosen once per observation) instead of a dense grid.
+        """
+        from torchtrack.render.sdf import convex_polygon_sdf
+        if self._fg_points is None:
+            self._fg_points, self._fg_point_valid = foreground_points(self.foreground, self.coverage_points)
+        traps = cone_trapezoids(state, self.cameras)                        # [N, V, L, 4, 2]
+        pts = self._fg_points[None, :, :, None, :]                          # [1, V, M, 1, 2]
+        sdf = convex_polygon_sdf(pts, traps[:, :, None])                    # [N, V, M, L]
+        tau = max(self.render_tau, 1e-6)
+        log_miss = torch.nn.functional.logsigmoid(sdf / tau).sum(-1)        # log prod(1 - p)
+        uncovered = log_miss.exp()                                          # [N, V, M]
+        w = self._fg_point_valid.to(uncovered.dtype)[None]
+        return (uncovered * w).flatten(1).sum(1) / w.sum().clamp(min=1)
 
     def forward(self, particles: torch.Tensor) -> torch.Tensor:
         """[N, 31] particles -> [N] cost (lower is better)."""

@@ -1,0 +1,167 @@
+"""The contract every optimiser passes (pyswarms-style shared suite), small configs for speed."""
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+import torch
+
+from torchtrack.optim import APF, HPSO, PF, PSO, Bounds, Optimiser
+
+from ._toy import CountingCost, sphere_problem
+
+
+def _noise(scale: torch.Tensor) -> tuple[float, ...]:
+    return tuple((0.4 * scale.double()).tolist())
+
+
+# Each case: name -> a factory of (optimiser) given the problem's scale [31].
+CASES = {
+    "pso": lambda scale: PSO(particles=30, inertia_c=60),
+    "hpso": lambda scale: HPSO(particles=5, inertia_c=10),
+    "hpso_parallel": lambda scale: HPSO(particles=5, inertia_c=10, mode="parallel"),
+    "pf": lambda scale: PF(particles=400, beta=0.5, noise_std=_noise(scale)),
+    "apf": lambda scale: APF(particles=100, layers=5, noise_std=_noise(scale)),
+}
+
+
+@pytest.fixture(params=sorted(CASES))
+def case(request):
+    return request.param
+
+
+def _setup(case, device, dtype, seed=1):
+    mean, bounds, cost, scale = sphere_problem(device, dtype, seed)
+    return CASES[case](scale), mean, bounds, cost
+
+
+def _generator(device, seed):
+    return torch.Generator(device=device).manual_seed(seed)
+
+
+def _frames(opt, cost, mean, bounds, generator, frames):
+    est, state = mean, None
+    for _ in range(frames):
+        est, state = opt.run(cost, est, bounds, generator, previous=state)
+    return est, state
+
+
+def test_is_an_optimiser(case, device):
+    opt, *_ = _setup(case, device, torch.float64)
+    assert isinstance(opt, Optimiser)
+    assert dataclasses.is_dataclass(opt)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        opt.budget_field = 1  # configs are frozen
+
+
+def test_budget_spent_exactly(case, device, dtype):
+    opt, mean, bounds, cost = _setup(case, device, dtype)
+    g = _generator(device, 0)
+    state = None
+    for _ in range(2):  # the second frame carries the first one's state
+        counting = CountingCost(cost)
+        est, state = opt.run(counting, mean, bounds, g, previous=state)
+        assert counting.rows == opt.budget
+        assert state.evaluations == opt.budget
+        assert opt.done(state)
+
+
+def test_bounds_respected_at_every_step(case, device, dtype):
+    opt, mean, bounds, cost = _setup(case, device, dtype)
+    tight = Bounds(mean - 0.3 * bounds.width / 8, mean + 0.3 * bounds.width / 8)
+    start = mean.clone()
+    start[::3] = tight.upper[::3] + 0.05  # partly outside: must be clamped in
+    counting = CountingCost(cost, bounds=tight)
+    g = _generator(device, 3)
+    state = None
+    for _ in range(2):
+        state = opt.init(start, tight, g, previous=state)
+        assert bool(tight.contains(state.particles).all())
+        while not opt.done(state):
+            state = opt.step(state, counting, g)
+            assert bool(tight.contains(state.particles).all())
+            assert bool(tight.contains(opt.estimate(state)))
+    assert counting.rows > 0
+    assert counting.out_of_bounds == 0
+
+
+def test_same_seed_is_bitwise_reproducible(case, device, dtype):
+    opt, mean, bounds, cost = _setup(case, device, dtype)
+    est_a, state_a = _frames(opt, cost, mean, bounds, _generator(device, 42), 2)
+    est_b, state_b = _frames(opt, cost, mean, bounds, _generator(device, 42), 2)
+    assert torch.equal(est_a, est_b)
+    assert torch.equal(state_a.particles, state_b.particles)
+
+
+def test_different_seed_differs(case, device, dtype):
+    opt, mean, bounds, cost = _setup(case, device, dtype)
+    est_a, _ = opt.run(cost, mean, bounds, _generator(device, 1))
+    est_b, _ = opt.run(cost, mean, bounds, _generator(device, 2))
+    assert not torch.equal(est_a, est_b)
+
+
+def test_dtype_and_device_follow_the_mean(case, device, dtype):
+    opt, mean, bounds, cost = _setup(case, device, dtype)
+    est, state = opt.run(cost, mean, bounds.to(dtype=torch.float64 if dtype == torch.float32
+                                                   else torch.float32), _generator(device, 0))
+    assert est.shape == (31,)
+    assert est.dtype == dtype and est.device.type == device.type
+    assert state.particles.dtype == dtype and state.particles.device.type == device.type
+
+
+def test_improves_a_shifted_sphere(case, device, dtype):
+    opt, mean, bounds, cost = _setup(case, device, dtype)
+    est, _ = _frames(opt, cost, mean, bounds, _generator(device, 5), 4)
+    initial = float(cost(mean[None])[0])
+    final = float(cost(est[None])[0])
+    assert initial > 15.0
+    assert final < 0.5 * initial, (final, initial)
+
+
+def _tensors(state):
+    return {f.name: getattr(state, f.name).clone() for f in dataclasses.fields(state)
+            if isinstance(getattr(state, f.name), torch.Tensor)}
+
+
+def test_step_is_pure(case, device):
+    opt, mean, bounds, cost = _setup(case, device, torch.float64)
+    g = _generator(device, 0)
+    state = opt.init(mean, bounds, g)
+    for _ in range(2):
+        if opt.done(state):
+            break
+        snapshot = _tensors(state)
+        after = opt.step(state, cost, g)
+        assert after is not state
+        for name, value in snapshot.items():
+            assert torch.equal(getattr(state, name), value), name
+        state = after
+
+
+def test_step_after_done_raises(case, device):
+    opt, mean, bounds, cost = _setup(case, device, torch.float64)
+    g = _generator(device, 0)
+    _, state = opt.run(cost, mean, bounds, g)
+    with pytest.raises(RuntimeError):
+        opt.step(state, cost, g)
+
+
+def test_bad_inputs(case, device):
+    opt, mean, bounds, cost = _setup(case, device, torch.float64)
+    g = _generator(device, 0)
+    with pytest.raises(ValueError, match=r"D = 30"):
+        opt.init(mean, Bounds(bounds.lower[:30], bounds.upper[:30]), g)
+    with pytest.raises(ValueError, match=r"mean"):
+        opt.init(mean[None], bounds, g)
+    with pytest.raises(TypeError, match=r"generator"):
+        opt.init(mean, bounds, 0)
+    with pytest.raises(ValueError, match=r"spread|noise_std"):
+        opt.init(mean, bounds, g, spread=torch.ones(5, dtype=mean.dtype, device=device))
+    if not isinstance(opt, (PF, APF)):  # the filters use spread only for a fresh cloud
+        with pytest.raises(ValueError, match=r">= 0"):
+            opt.init(mean, bounds, g, spread=-torch.ones(31, dtype=mean.dtype, device=device))
+    state = opt.init(mean, bounds, g)
+    with pytest.raises(ValueError, match=r"expected cost values"):
+        opt.step(state, lambda x: x.sum(), g)
+    with pytest.raises(TypeError, match=r"previous"):
+        opt.init(mean, bounds, g, previous="state")

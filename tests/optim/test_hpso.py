@@ -1,0 +1,100 @@
+"""HPSO: the hierarchy touches one group per step; the parallel mode batches the branches."""
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from torchtrack.body.dofs import HPSO_GROUPS, DofGroup
+from torchtrack.optim import HPSO, PARALLEL_STAGES
+
+from ._toy import CountingCost, sphere_problem
+
+
+def test_paper_budget():
+    assert HPSO().budget == 12 * 60 * 10 == 7200
+    assert HPSO(mode="parallel").budget == 7200
+    assert len(HPSO().schedule) == 12
+    assert HPSO(mode="parallel").schedule == PARALLEL_STAGES
+
+
+def test_each_step_touches_only_its_group(dtype):
+    mean, bounds, cost, _ = sphere_problem(torch.device("cpu"), dtype)
+    opt = HPSO(particles=4, inertia_c=5)
+    g = torch.Generator().manual_seed(0)
+    state = opt.init(mean, bounds, g)
+    assert torch.equal(state.best, mean)
+    for group in HPSO_GROUPS:
+        counting = CountingCost(cost, keep=True)
+        before = state.best
+        state = opt.step(state, counting, g)
+        idx = list(group.indices)
+        others = [i for i in range(31) if i not in group.indices]
+        assert torch.equal(state.best[others], before[others]), group.name
+        assert bool((state.best[idx] != before[idx]).any()), group.name
+        rows = torch.cat(counting.batches)
+        assert torch.equal(rows[:, others], before[others].expand(rows.shape[0], -1))
+        assert counting.row_counts == [4] * opt.iterations
+        assert float(state.best_cost) == pytest.approx(float(cost(state.best[None])[0]))
+    assert opt.done(state)
+
+
+def test_parallel_mode_one_call_per_iteration_for_the_branches():
+    mean, bounds, cost, _ = sphere_problem(torch.device("cpu"), torch.float64)
+    n, k = 10, 7
+    opt = HPSO(particles=n, inertia_c=k, mode="parallel")
+    sequential = HPSO(particles=n, inertia_c=k)
+    assert opt.iterations == k
+    g = torch.Generator().manual_seed(0)
+    state = opt.init(mean, bounds, g)
+    calls = []
+    for stage in PARALLEL_STAGES:
+        counting = CountingCost(cost, keep=True)
+        before = state.best
+        state = opt.step(state, counting, g)
+        s = len(stage)
+        assert counting.row_counts == [s * n] * k  # one batched call per iteration
+        for j, group_index in enumerate(stage):
+            group = HPSO_GROUPS[group_index]
+            others = [i for i in range(31) if i not in group.indices]
+            rows = torch.stack(counting.batches)[:, j * n:(j + 1) * n].reshape(-1, 31)
+            assert torch.equal(rows[:, others], before[others].expand(rows.shape[0], -1))
+        calls.append(counting.calls)
+        if s > 1:
+            assert math.isnan(float(state.best_cost))
+    assert opt.done(state)
+    assert sum(calls) == 5 * k
+    assert state.evaluations == opt.budget == sequential.budget
+    seq = CountingCost(cost)
+    sequential.run(seq, mean, bounds, torch.Generator().manual_seed(0))
+    assert seq.calls == 12 * k and seq.rows == opt.budget
+
+
+def test_parallel_merge_takes_each_group_from_its_swarm():
+    # A separable cost: each group's swarm optimum is the merged optimum.
+    mean, bounds, cost, _ = sphere_problem(torch.device("cpu"), torch.float64)
+    counting = CountingCost(cost)
+    est, state = HPSO(particles=10, inertia_c=30, mode="parallel").run(
+        counting, mean, bounds, torch.Generator().manual_seed(1))
+    assert float(cost(est[None])[0]) < 0.05 * float(cost(mean[None])[0])
+
+
+def test_config_validation():
+    with pytest.raises(ValueError, match="mode"):
+        HPSO(mode="tree")
+    with pytest.raises(ValueError, match="explicit stages"):
+        HPSO(groups=HPSO_GROUPS[:2], mode="parallel")
+    with pytest.raises(ValueError, match="every group"):
+        HPSO(mode="parallel", stages=((0,), (1, 2)))
+    with pytest.raises(ValueError, match="disjoint"):
+        HPSO(groups=(DofGroup("a", (0, 1)), DofGroup("b", (1, 2))), mode="parallel", stages=((0, 1),))
+    with pytest.raises(ValueError, match="only used"):
+        HPSO(stages=((0,),))
+    custom = HPSO(groups=[("a", [0, 1]), {"name": "b", "indices": [2]}], mode="parallel", stages=[[1, 0]])
+    assert custom.groups == (DofGroup("a", (0, 1)), DofGroup("b", (2,)))
+    assert custom.stages == ((1, 0),)
+    assert custom.budget == 10 * 60 * 2
+    with pytest.raises(ValueError, match="group indices < D"):
+        HPSO(groups=(DofGroup("a", (40,)),)).init(torch.zeros(31), sphere_problem(
+            torch.device("cpu"), torch.float32)[1], torch.Generator())

@@ -1,0 +1,37 @@
+"""The optimiser registry."""
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from torchtrack.optim import APF, HPSO, OPTIMISERS, PF, PSO, make_optimiser, optimiser_fields
+
+
+def test_names_and_construction():
+    assert sorted(OPTIMISERS) == ["apf", "hpso", "pf", "pso"]
+    assert make_optimiser("hpso", mode="parallel") == HPSO(mode="parallel")
+    assert isinstance(make_optimiser("PSO"), PSO)
+    assert make_optimiser("pf", particles=3000).particles == 3000
+    assert make_optimiser("apf", particles=600, layers=5).budget == 3000
+    assert "noise_std" in optimiser_fields("pf")
+    with pytest.raises(TypeError):
+        OPTIMISERS["x"] = PF  # read-only
+
+
+def test_unknown_name_lists_valid_names():
+    with pytest.raises(KeyError, match=r"valid names: \['apf', 'hpso', 'pf', 'pso'\]"):
+        make_optimiser("cmaes")
+
+
+def test_unknown_field_lists_valid_fields():
+    with pytest.raises(TypeError, match=r"\['particlez'\].*valid fields: \['particles', 'layers'"):
+        make_optimiser("apf", particlez=3)
+
+
+def test_configs_are_frozen_and_hashable():
+    opt = make_optimiser("apf")
+    assert isinstance(opt, APF)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        opt.particles = 2
+    assert len({PSO(), PSO(), HPSO(), PF(noise_std=[0.1] * 31), APF()}) == 4

@@ -1,0 +1,194 @@
+"""What every optimiser shares: the interface, input checks, default spreads, the run loop.
+
+Every optimiser is a frozen config dataclass whose methods are pure state transitions:
+
+* ``init(mean [D], bounds, generator, spread=None, previous=None) -> State``
+* ``step(state, cost, generator) -> State`` (one iteration / hierarchy step / frame / layer)
+* ``done(state) -> bool`` and ``estimate(state) -> [D]``
+* ``budget``: the cost evaluations (rows passed to ``cost``) one frame spends;
+  ``state.evaluations`` counts them and equals ``budget`` once ``done(state)``.
+* ``run(cost, mean, bounds, generator, ...) -> (estimate [D], final state)``: the loop.
+
+``cost`` is a callable ``[N, D] -> [N]``, lower is better; it is passed to ``step`` and never
+stored. Randomness comes only from the explicit ``torch.Generator``, which must live on the
+pose's device (``torch.Generator(device=mean.device)``): the same seed gives bitwise the same
+result. States are frozen dataclasses of tensors; every state has ``particles`` [N, D] (the
+particle set it holds now, always inside the bounds) and ``evaluations`` (an int).
+"""
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any, Protocol, runtime_checkable
+
+import torch
+from torch import Tensor
+
+from torchtrack.body.dofs import NUM_DOFS, TRANSLATION_DOFS
+from torchtrack.optim.bounds import Bounds
+
+#: ``cost(particles [N, D]) -> [N]``, lower is better.
+CostFn = Callable[[Tensor], Tensor]
+
+#: Default std of the Gaussian around the previous best pose (covariance 0.01 in rad and m).
+ANGLE_STD_RAD = 0.1
+TRANSLATION_STD_MM = 100.0
+
+
+def default_spread(num_dofs: int, *, dtype: torch.dtype, device: torch.device) -> Tensor:
+    """[D] the design's default std: 0.1 rad per angle, 100 mm per translation DOF.
+
+    Only defined for the 31-DOF pose (which DOFs are translations is known there); other
+    dimensionalities must pass their std explicitly.
+    """
+    if num_dofs != NUM_DOFS:
+        raise ValueError(
+            f"the default spread is defined for the {NUM_DOFS}-DOF pose only, got D = {num_dofs}; "
+            f"pass spread / noise_std [D] explicitly"
+        )
+    std = torch.full((num_dofs,), ANGLE_STD_RAD, dtype=dtype, device=device)
+    std[list(TRANSLATION_DOFS)] = TRANSLATION_STD_MM
+    return std
+
+
+def resolve_std(value: Tensor | Sequence[float] | float | None, like: Tensor, name: str) -> Tensor:
+    """A std given as None (the default spread), a scalar or [D] -> [D] on ``like``'s device/dtype.
+
+    Args:
+        value: None, a float, a sequence of D floats or a tensor [D].
+        like: [D] the pose whose device, dtype and D the result takes.
+        name: the argument's name, for error messages.
+    """
+    d = like.shape[-1]
+    if value is None:
+        return default_spread(d, dtype=like.dtype, device=like.device)
+    std = torch.as_tensor(value, dtype=like.dtype, device=like.device)
+    if std.ndim == 0:
+        std = std.expand(d).clone()
+    if std.shape != (d,):
+        raise ValueError(f"expected {name} [{d}] or a scalar, got {list(std.shape)}")
+    if not bool(torch.isfinite(std).all()) or bool((std < 0).any()):
+        raise ValueError(f"expected {name} finite and >= 0, got {std.tolist()}")
+    return std
+
+
+def check_inputs(mean: Tensor, bounds: Bounds, generator: torch.Generator) -> Bounds:
+    """Validates ``init``'s common arguments; returns the bounds on the mean's device/dtype.
+
+    Args:
+        mean: [D] floating pose.
+        bounds: D-dimensional :class:`Bounds`.
+        generator: a ``torch.Generator`` on the mean's device.
+    """
+    if not isinstance(mean, Tensor) or mean.ndim != 1 or not mean.is_floating_point():
+        got = list(mean.shape) if isinstance(mean, Tensor) else type(mean).__name__
+        raise ValueError(f"expected mean: floating Tensor [D], got {got}")
+    if not isinstance(bounds, Bounds):
+        raise TypeError(f"expected bounds: Bounds, got {type(bounds).__name__}")
+    if bounds.dim != mean.shape[0]:
+        raise ValueError(f"expected bounds of D = {mean.shape[0]} (the mean's), got D = {bounds.dim}")
+    check_generator(generator, mean.device)
+    return bounds.like(mean)
+
+
+def check_generator(generator: torch.Generator, device: torch.device) -> None:
+    """Raises unless ``generator`` is a ``torch.Generator`` on ``device``'s type."""
+    if not isinstance(generator, torch.Generator):
+        raise TypeError(f"expected generator: torch.Generator, got {type(generator).__name__}")
+    if generator.device.type != device.type:
+        raise ValueError(
+            f"expected a generator on the particles' device ({device.type}), got one on "
+            f"{generator.device.type}: use torch.Generator(device=mean.device)"
+        )
+
+
+def check_previous(previous: Any, state_type: type, num_dofs: int) -> None:
+    """Raises unless ``previous`` is None or a ``state_type`` of D = ``num_dofs``."""
+    if previous is None:
+        return
+    if not isinstance(previous, state_type):
+        raise TypeError(f"expected previous: {state_type.__name__} or None, got {type(previous).__name__}")
+    if previous.particles.shape[-1] != num_dofs:
+        raise ValueError(
+            f"expected previous particles [N, {num_dofs}], got {list(previous.particles.shape)}"
+        )
+
+
+def evaluate(cost: CostFn, particles: Tensor) -> Tensor:
+    """``cost(particles [N, D]) -> [N]`` with the result's shape checked."""
+    values = cost(particles)
+    if not isinstance(values, Tensor) or values.shape != particles.shape[:1]:
+        got = list(values.shape) if isinstance(values, Tensor) else type(values).__name__
+        raise ValueError(
+            f"expected cost values [{particles.shape[0]}] for particles {list(particles.shape)}, got {got}"
+        )
+    return values
+
+
+def check_positive_int(name: str, value: Any, minimum: int = 1) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise ValueError(f"expected {name}: int >= {minimum}, got {value!r}")
+
+
+def check_choice(name: str, value: Any, choices: Sequence[str]) -> None:
+    if value not in choices:
+        raise ValueError(f"expected {name} one of {list(choices)}, got {value!r}")
+
+
+def as_std_field(value: Any) -> float | tuple[float, ...] | None:
+    """Normalises a config std field (None, a float or D floats) to a hashable value."""
+    if value is None:
+        return None
+    if isinstance(value, Tensor):
+        value = value.tolist()
+    if isinstance(value, (int, float)):
+        if not value >= 0:
+            raise ValueError(f"expected a std >= 0, got {value!r}")
+        return float(value)
+    out = tuple(float(v) for v in value)
+    if any(not v >= 0 for v in out):
+        raise ValueError(f"expected every std >= 0, got {out}")
+    return out
+
+
+@runtime_checkable
+class Optimiser(Protocol):
+    """The interface every optimiser of :mod:`torchtrack.optim` implements."""
+
+    @property
+    def budget(self) -> int: ...
+
+    def init(self, mean: Tensor, bounds: Bounds, generator: torch.Generator,
+             spread: Tensor | None = None, previous: Any = None) -> Any: ...
+
+    def step(self, state: Any, cost: CostFn, generator: torch.Generator) -> Any: ...
+
+    def done(self, state: Any) -> bool: ...
+
+    def estimate(self, state: Any) -> Tensor: ...
+
+    def run(self, cost: CostFn, mean: Tensor, bounds: Bounds, generator: torch.Generator,
+            spread: Tensor | None = None, previous: Any = None) -> tuple[Tensor, Any]: ...
+
+
+class RunLoop:
+    """Mixin giving an optimiser config its ``run`` loop (init, step until done, estimate)."""
+
+    def run(self, cost: CostFn, mean: Tensor, bounds: Bounds, generator: torch.Generator,
+            spread: Tensor | None = None, previous: Any = None) -> tuple[Tensor, Any]:
+        """One frame's search.
+
+        Args:
+            cost: ``[N, D] -> [N]``, lower is better.
+            mean: [D] the pose to search around (the previous frame's best).
+            bounds: the D-dimensional search limits.
+            generator: the randomness, on the mean's device.
+            spread: [D] std of the initial Gaussian (see ``init``), or None.
+            previous: the previous frame's final state (particle filters carry their cloud).
+
+        Returns:
+            ``(estimate [D], final state)``.
+        """
+        state = self.init(mean, bounds, generator, spread=spread, previous=previous)
+        while not self.done(state):
+            state = self.step(state, cost, generator)
+        return self.estimate(state), state

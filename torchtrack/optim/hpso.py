@@ -1,0 +1,225 @@
+"""Hierarchical PSO (John, Ivekovic & Trucco 2009): one PSO per DOF group, in order.
+
+Sequential mode (the paper): 12 hierarchy steps over ``HPSO_GROUPS``; in step s a swarm of
+10 particles searches group s's DOFs with every other DOF held at the current best pose, and
+its global best replaces those DOFs. 12 x 60 x 10 = 7200 evaluations a frame.
+
+Parallel mode (torchtrack's extension, same evaluation count): the stages are position,
+orientation, torso one after another, then the 5 groups of the upper limbs and head as 5
+swarms at once, then the 4 groups of the legs at once. The swarms of a stage all start from
+the same current best, each varying only its own group, and are evaluated together in ONE
+cost call of [S * N, D] rows per iteration; at the stage's end each group's DOFs are taken
+from its own swarm's best (the merged pose itself is not evaluated, so ``best_cost`` is NaN
+after a parallel stage). This trades the arm/leg chain's conditioning (the lower arm searched
+given the already optimised upper arm) for S-times fewer, larger cost calls.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from torchtrack.body.dofs import HPSO_GROUPS, DofGroup
+from torchtrack.optim.base import (
+    CostFn,
+    RunLoop,
+    check_choice,
+    check_inputs,
+    check_positive_int,
+    check_previous,
+    resolve_std,
+)
+from torchtrack.optim.bounds import Bounds
+from torchtrack.optim.pso import inertia_weights, sample_swarm, swarm_iteration
+
+#: Parallel stages over ``HPSO_GROUPS`` (indices into it): position, orientation, torso, then
+#: arms + head (groups 4-8 of the paper), then legs (groups 9-12).
+PARALLEL_STAGES: tuple[tuple[int, ...], ...] = ((0,), (1,), (2,), (3, 4, 5, 6, 7), (8, 9, 10, 11))
+
+
+@dataclass(frozen=True)
+class HPSOState:
+    """The search between hierarchy stages.
+
+    Attributes:
+        best: [D] the current best pose (the clamped mean before the first stage).
+        best_cost: [] the cost of ``best``: inf before the first stage, NaN after a parallel
+            stage (the merged pose is not evaluated).
+        spread: [D] std of each swarm's initial Gaussian around ``best``.
+        bounds: the search limits (on the pose's device/dtype).
+        particles: [S * N, D] the last stage's final swarm positions (``best[None]`` at init).
+        stage: stages done.
+        evaluations: cost rows spent this frame.
+    """
+
+    best: Tensor
+    best_cost: Tensor
+    spread: Tensor
+    bounds: Bounds
+    particles: Tensor
+    stage: int
+    evaluations: int
+
+
+def _as_group(group: Any) -> DofGroup:
+    if isinstance(group, DofGroup):
+        return group
+    if isinstance(group, dict):
+        return DofGroup(str(group["name"]), tuple(int(i) for i in group["indices"]))
+    name, indices = group
+    return DofGroup(str(name), tuple(int(i) for i in indices))
+
+
+@dataclass(frozen=True)
+class HPSO(RunLoop):
+    """Hierarchical PSO over DOF groups.
+
+    One ``step`` = one hierarchy stage (``iterations`` PSO iterations of its swarm(s); one cost
+    call per iteration): 12 steps a frame in sequential mode, 5 in parallel mode.
+    ``budget = particles * iterations * len(groups)``; ``estimate`` = the current best pose.
+    ``init``'s ``previous`` is accepted for a uniform frame-to-frame interface and ignored:
+    the swarms are re-sampled around ``mean`` every frame.
+
+    Attributes:
+        particles: N per swarm (10).
+        c1, c2: PSO coefficients (2, 2).
+        inertia_a, inertia_c, w_min: the inertia schedule, see
+            :func:`torchtrack.optim.pso.inertia_weights` (2, 60, 0.1: 60 iterations).
+        groups: the hierarchy, DofGroups (or (name, indices) pairs) in search order
+            (``HPSO_GROUPS``).
+        mode: ``"sequential"`` (the paper) or ``"parallel"``.
+        stages: parallel mode only: tuples of indices into ``groups``, each a stage whose
+            groups are searched together; every group exactly once, disjoint DOFs within a
+            stage. None: ``PARALLEL_STAGES`` (requires the default groups).
+    """
+
+    particles: int = 10
+    c1: float = 2.0
+    c2: float = 2.0
+    inertia_a: float = 2.0
+    inertia_c: float = 60.0
+    w_min: float = 0.1
+    groups: tuple[DofGroup, ...] = HPSO_GROUPS
+    mode: str = "sequential"
+    stages: tuple[tuple[int, ...], ...] | None = None
+
+    def __post_init__(self) -> None:
+        check_positive_int("particles", self.particles)
+        if not (self.c1 >= 0 and self.c2 >= 0):
+            raise ValueError(f"expected c1, c2 >= 0, got {self.c1}, {self.c2}")
+        inertia_weights(float(self.inertia_a), float(self.inertia_c), float(self.w_min))
+        check_choice("mode", self.mode, ("sequential", "parallel"))
+        groups = tuple(_as_group(g) for g in self.groups)
+        if not groups or any(not g.indices or min(g.indices) < 0 for g in groups):
+            raise ValueError(f"expected non-empty groups of indices >= 0, got {groups}")
+        object.__setattr__(self, "groups", groups)
+        if self.stages is not None:
+            if self.mode != "parallel":
+                raise ValueError("stages are only used with mode='parallel'")
+            stages = tuple(tuple(int(i) for i in s) for s in self.stages)
+            object.__setattr__(self, "stages", stages)
+        elif self.mode == "parallel" and groups != HPSO_GROUPS:
+            raise ValueError("mode='parallel' with custom groups needs explicit stages")
+        flat = sorted(i for s in self.schedule for i in s)
+        if flat != list(range(len(groups))):
+            raise ValueError(
+                f"expected stages to use every group index 0..{len(groups) - 1} once, got {self.schedule}"
+            )
+        for s in self.schedule:
+            dofs = [d for i in s for d in groups[i].indices]
+            if len(dofs) != len(set(dofs)):
+                raise ValueError(f"expected the groups of stage {s} to have disjoint DOFs")
+
+    @property
+    def schedule(self) -> tuple[tuple[int, ...], ...]:
+        """The stages actually run: one group each (sequential) or the parallel stages."""
+        if self.mode == "sequential":
+            return tuple((i,) for i in range(len(self.groups)))
+        return PARALLEL_STAGES if self.stages is None else self.stages
+
+    @property
+    def iterations(self) -> int:
+        """PSO iterations per swarm (60 for the defaults)."""
+        return len(inertia_weights(float(self.inertia_a), float(self.inertia_c), float(self.w_min)))
+
+    @property
+    def budget(self) -> int:
+        """Cost evaluations per frame: ``particles * iterations * len(groups)`` (7200)."""
+        return self.particles * self.iterations * len(self.groups)
+
+    def init(self, mean: Tensor, bounds: Bounds, generator: torch.Generator,
+             spread: Tensor | None = None, previous: Any = None) -> HPSOState:
+        """The start of a frame: best = ``mean`` clamped into the bounds; nothing sampled yet.
+
+        Args:
+            mean: [D] the previous frame's best pose.
+            bounds: D-dimensional limits (moved onto the mean's device/dtype).
+            generator: on the mean's device (unused here; each stage samples its swarms).
+            spread: [D] std of each swarm's initial Gaussian around the current best;
+                None: 0.1 rad / 100 mm (D = 31 only).
+            previous: ignored (see the class docstring); None or an :class:`HPSOState`.
+        """
+        bounds = check_inputs(mean, bounds, generator)
+        d = mean.shape[0]
+        check_previous(previous, HPSOState, d)
+        top = max(max(g.indices) for g in self.groups)
+        if top >= d:
+            raise ValueError(f"expected group indices < D = {d}, got {top}")
+        best = bounds.clamp(mean)
+        return HPSOState(
+            best=best,
+            best_cost=torch.full((), math.inf, dtype=mean.dtype, device=mean.device),
+            spread=resolve_std(spread, mean, "spread"),
+            bounds=bounds,
+            particles=best[None],
+            stage=0,
+            evaluations=0,
+        )
+
+    def step(self, state: HPSOState, cost: CostFn, generator: torch.Generator) -> HPSOState:
+        """One hierarchy stage: its S swarms run all iterations, one cost call of S * N rows each."""
+        if self.done(state):
+            raise RuntimeError(f"the hierarchy has done its {len(self.schedule)} stages")
+        stage = self.schedule[state.stage]
+        best, bounds = state.best, state.bounds
+        d, s, n = best.shape[0], len(stage), self.particles
+        owner = torch.full((d,), -1, dtype=torch.long)
+        for k, g in enumerate(stage):
+            owner[list(self.groups[g].indices)] = k
+        owner = owner.to(best.device)
+        mask = owner[None] == torch.arange(s, device=best.device)[:, None]  # [S, D]
+        base = best.expand(s, d)
+        x = sample_swarm(base, state.spread, mask, n, bounds, generator)  # [S, N, D]
+        v = torch.zeros_like(x)
+        pb = x
+        pc = torch.full((s, n), math.inf, dtype=best.dtype, device=best.device)
+        mask3 = mask[:, None, :]
+        v_max = bounds.width
+        c1, c2 = self.c1, self.c2
+        for w in inertia_weights(float(self.inertia_a), float(self.inertia_c), float(self.w_min)):
+            x, v, pb, pc, swarm_best, swarm_cost = swarm_iteration(
+                cost, x, v, pb, pc, w, c1, c2, bounds, v_max, mask3, generator
+            )
+        owned = owner >= 0
+        merged = swarm_best.gather(0, owner.clamp(min=0)[None]).squeeze(0)
+        new_best = torch.where(owned, merged, best)
+        best_cost = swarm_cost[0] if s == 1 else torch.full_like(swarm_cost[0], math.nan)
+        return HPSOState(
+            best=new_best,
+            best_cost=best_cost,
+            spread=state.spread,
+            bounds=bounds,
+            particles=x.reshape(s * n, d),
+            stage=state.stage + 1,
+            evaluations=state.evaluations + s * n * self.iterations,
+        )
+
+    def done(self, state: HPSOState) -> bool:
+        return state.stage >= len(self.schedule)
+
+    def estimate(self, state: HPSOState) -> Tensor:
+        """[D] the current best pose."""
+        return state.best

@@ -1,0 +1,134 @@
+"""`python -m torchtrack.synth`: render a synthetic multi-view benchmark sequence from mocap.
+
+    python -m torchtrack.synth --motion builtin:walk --frames 0:60 --out /tmp/walk
+    python -m torchtrack.synth --motion ../shared/data/mocap/deepmimic/humanoid3d_kick.txt \\
+        --fps 30 --views 4 --size 640x480 --seed 0 --background-frames 20 --out ~/kick30
+
+The motion is resampled to --fps first (if given), then --frames a:b (Python slice of the
+resampled frames) is taken; the result is placed in the middle of the room, the tracker's body
+shape and oracle poses are fitted to it, and the frames are rendered and written frame by frame
+(see `torchtrack.data.synthetic.pipeline`). `torchtrack.data.load_sequence(OUT)` reads it.
+"""
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+from pathlib import Path
+
+__all__ = ["main", "parse_frames", "parse_size", "build_parser"]
+
+
+def parse_frames(text: str) -> slice:
+    """'a:b', 'a:', ':b' or 'a:b:step' (Python slice semantics, integers) -> slice."""
+    m = re.fullmatch(r"\s*(-?\d*)\s*:\s*(-?\d*)\s*(?::\s*(\d*)\s*)?", text or "")
+    if not m:
+        raise argparse.ArgumentTypeError(f"expected --frames a:b (e.g. 0:120, 30:, :60), got {text!r}")
+    start, stop, step = (int(g) if g else None for g in m.groups())
+    if step == 0:
+        raise argparse.ArgumentTypeError(f"--frames step must be positive, got {text!r}")
+    return slice(start, stop, step)
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """'WxH' (e.g. 640x480) -> (width, height), each at least 16."""
+    m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", text or "")
+    if not m:
+        raise argparse.ArgumentTypeError(f"expected --size WxH (e.g. 640x480), got {text!r}")
+    w, h = int(m.group(1)), int(m.group(2))
+    if w < 16 or h < 16:
+        raise argparse.ArgumentTypeError(f"expected --size of at least 16x16, got {text!r}")
+    return w, h
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m torchtrack.synth",
+                                description="Render a synthetic multi-view sequence with exact "
+                                            "3D ground truth from motion capture.")
+    p.add_argument("--motion", required=True,
+                   help="motion file (.bvh, DeepMimic .txt/.json, AMP .npy) or builtin:walk / builtin:wave")
+    p.add_argument("--out", required=True, type=Path, help="sequence folder to write")
+    p.add_argument("--frames", type=parse_frames, default=None,
+                   help="frames a:b of the (resampled) motion, Python slice semantics")
+    p.add_argument("--fps", type=_positive_float, default=None, help="resample the motion to N Hz")
+    p.add_argument("--views", type=int, default=4, help="cameras, 1..8 (default 4)")
+    p.add_argument("--size", type=parse_size, default=(640, 480), help="image size WxH (default 640x480)")
+    p.add_argument("--seed", type=int, default=0, help="noise / lighting seed (default 0)")
+    p.add_argument("--background-frames", type=int, default=20,
+                   help="empty-scene plates to write (default 20)")
+    p.add_argument("--device", default="cpu", help="cpu (default), cuda, cuda:N or auto")
+    p.add_argument("--no-shadow", action="store_true", help="no shadow on the floor")
+    p.add_argument("--noise", type=float, default=None, help="sensor noise std on [0, 1] (default 0.008)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing sequence in --out")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the command line; returns the exit status (2 for bad arguments)."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not 1 <= args.views <= 8:
+        parser.error(f"--views must be in 1..8, got {args.views}")
+    if args.background_frames < 0:
+        parser.error(f"--background-frames must be >= 0, got {args.background_frames}")
+    if args.noise is not None and args.noise < 0:
+        parser.error(f"--noise must be >= 0, got {args.noise}")
+
+    import torch
+
+    from torchtrack.data.mocap import load_motion
+    from torchtrack.data.synthetic import RenderSettings, synthesize
+
+    if args.device == "auto":
+        device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    else:
+        try:
+            device = torch.device(args.device)
+        except RuntimeError as err:
+            parser.error(f"--device: {err}")
+        if device.type == "cuda" and not torch.cuda.is_available():
+            parser.error("--device cuda: CUDA is not available here")
+    try:
+        motion = load_motion(args.motion)
+    except (FileNotFoundError, ValueError, KeyError) as err:
+        print(f"python -m torchtrack.synth: error: cannot load --motion {args.motion!r}: {err}",
+              file=sys.stderr)
+        return 2
+    if args.fps is not None:
+        motion = motion.resample(args.fps)
+    if args.frames is not None:
+        total = len(motion)
+        motion = motion[args.frames]
+        if len(motion) == 0:
+            parser.error(f"--frames {args.frames.start}:{args.frames.stop} selects no frames of "
+                         f"the motion's {total}")
+    settings = RenderSettings()
+    changes = {}
+    if args.no_shadow:
+        changes["shadow"] = False
+    if args.noise is not None:
+        changes["noise_std"] = args.noise
+    if changes:
+        settings = RenderSettings(**{**settings.__dict__, **changes})
+    out = synthesize(motion, args.out.expanduser(), views=args.views, size=args.size,
+                     seed=args.seed, background_frames=args.background_frames,
+                     settings=settings, device=device, overwrite=args.overwrite,
+                     progress=not args.quiet, source=str(args.motion))
+    if not args.quiet:
+        print(f"wrote {len(motion)} frames x {args.views} views to {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,94 @@
+"""Where is the person? A coarse visual hull from the foreground of all views."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from torchtrack.cameras import Cameras
+
+
+@dataclass(frozen=True)
+class PersonLocation:
+    """The person's rough 3D extent, world mm.
+
+    Attributes:
+        found: whether a hull seen by at least ``min_views`` views was found.
+        centre: [3] centroid of the occupied voxels.
+        bottom: lowest occupied z; top: highest occupied z.
+        voxels: number of occupied voxels.
+        views: views with enough foreground.
+    """
+
+    found: bool
+    centre: torch.Tensor
+    bottom: float
+    top: float
+    voxels: int
+    views: int
+
+
+def _ray_centre(foreground: torch.Tensor, cameras: Cameras, seen: torch.Tensor) -> torch.Tensor:
+    """Least-squares meeting point [3] of the rays through each seen view's foreground centroid."""
+    V, _, H, W = foreground.shape
+    fg = foreground[:, 0]
+    ys = torch.arange(H, dtype=fg.dtype, device=fg.device)
+    xs = torch.arange(W, dtype=fg.dtype, device=fg.device)
+    mass = fg.sum((1, 2)).clamp(min=1e-9)
+    u = (fg.sum(1) * xs).sum(1) / mass
+    v = (fg.sum(2) * ys).sum(1) / mass
+    uv = torch.stack([u, v], -1)[:, None].to(cameras.dtype)            # [V, 1, 2]
+    origin, direction = cameras.rays(uv)
+    o, d = origin[:, 0], direction[:, 0]                                # [V, 3]
+    w = seen.to(o.dtype)
+    eye = torch.eye(3, dtype=o.dtype, device=o.device)
+    proj = eye - d[:, :, None] * d[:, None, :]                          # [V, 3, 3]
+    A = (w[:, None, None] * proj).sum(0)
+    b = (w[:, None, None] * proj @ o[:, :, None]).sum(0)
+    return torch.linalg.solve(A + 1e-9 * eye, b)[:, 0]
+
+
+def locate_person(foreground: torch.Tensor, cameras: Cameras, *, threshold: float = 0.5,
+                  min_pixels: int = 100, min_views: int = 2, voxel_mm: float = 50.0,
+                  half_extent_mm: float = 1200.0, z_range_mm: tuple[float, float] = (-300.0, 2500.0),
+                  misses: int = 0) -> PersonLocation:
+    """A coarse visual hull around the rays' meeting point.
+
+    The rays through the foreground centroids of the views meet near the person; a voxel grid
+    of ``voxel_mm`` around that point (``half_extent_mm`` in x and y, ``z_range_mm`` in z) keeps
+    the voxels that project into the foreground of every view that sees them (up to
+    ``misses`` exceptions), which gives the person's centroid and vertical extent.
+
+    Args:
+        foreground: [V, 1, H, W] in [0, 1].
+        cameras: the V cameras.
+    Returns:
+        :class:`PersonLocation` (``found`` False when fewer than ``min_views`` views have
+        ``min_pixels`` foreground pixels or no voxel survives).
+    """
+    V, _, H, W = foreground.shape
+    fg = (foreground > threshold)
+    counts = fg.flatten(1).sum(1)
+    seen = counts >= min_pixels
+    dtype, device = cameras.dtype, cameras.device
+    empty = PersonLocation(False, torch.zeros(3, dtype=dtype, device=device), 0.0, 0.0, 0, int(seen.sum()))
+    if int(seen.sum()) < min_views:
+        return empty
+    centre = _ray_centre(foreground.to(dtype), cameras, seen)
+    xy = torch.arange(-half_extent_mm, half_extent_mm + 1e-6, voxel_mm, dtype=dtype, device=device)
+    zs = torch.arange(z_range_mm[0], z_range_mm[1] + 1e-6, voxel_mm, dtype=dtype, device=device)
+    gx, gy, gz = torch.meshgrid(xy + centre[0], xy + centre[1], zs, indexing="ij")
+    grid = torch.stack([gx, gy, gz], -1).reshape(1, -1, 3)              # [1, P, 3]
+    proj = cameras.project(grid)
+    col = torch.trunc(proj.uv[..., 0] + 0.5).long().clamp(0, W - 1)
+    row = torch.trunc(proj.uv[..., 1] + 0.5).long().clamp(0, H - 1)
+    hit = fg[:, 0][torch.arange(V, device=device)[:, None, None], row, col]   # [V, 1, P]
+    visible = proj.inside & seen[:, None, None]
+    miss = (visible & ~hit).sum(0)[0]
+    n_visible = visible.sum(0)[0]
+    occupied = (miss <= misses) & (n_visible >= min_views)
+    if not bool(occupied.any()):
+        return empty
+    pts = grid[0][occupied]
+    return PersonLocation(True, pts.mean(0), float(pts[:, 2].min()), float(pts[:, 2].max()),
+                          int(occupied.sum()), int(seen.sum()))

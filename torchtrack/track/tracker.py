@@ -1,0 +1,349 @@
+"""`Tracker`: follows one person through a sequence, frame by frame.
+
+Per frame: observation (edge map and foreground, once) -> cost on particles -> search around
+the previous best pose -> estimate. The first frame initialises itself (``init="auto"``), from
+the canonical pose at the person's 3D centre (``init="canonical"``, the paper's plain start), or
+from the sequence's initial pose (``init="given"``).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, fields, replace
+from typing import Any
+
+import torch
+
+from torchtrack.body import BodyModel, canonical_pose, default_limits
+from torchtrack.body.dofs import NUM_DOFS, TRANSLATION_DOFS
+from torchtrack.body.pose import ANKLE_HEIGHT_MM
+from torchtrack.cameras import Cameras
+from torchtrack.likelihood import PoseCost
+from torchtrack.optim import HPSO, Bounds
+
+from .locate import PersonLocation, locate_person
+
+INIT_MODES = ("auto", "canonical", "given")
+
+
+@dataclass(frozen=True)
+class LikelihoodConfig:
+    """Options of :class:`~torchtrack.likelihood.PoseCost` (see there); defaults = framework."""
+
+    edge_step: float = 5.0
+    silhouette_step: float = 10.0
+    min_segments: int = 4
+    lookup: str = "nearest"
+    reject_invalid: bool = True
+    invalid_penalty: float = 10.0
+    bidirectional_weight: float = 0.0
+    coverage_points: int = 256
+    render_tau: float = 2.0
+    limit_weight: float = 0.0
+    compile: bool = False
+
+
+@dataclass(frozen=True)
+class ObserveConfig:
+    """Observation options: edge map and background model (used where a frame has no masks)."""
+
+    edge_threshold: float = 16.0
+    exact_edges: bool = True
+    background_components: int = 5
+    background_frames: int = 0        # 0: every empty-scene plate of the sequence
+    morph_kernel: int = 5
+    keep_largest: int = 1             # foreground blobs kept per view (one person)
+    shadows: bool = True
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """How the tracker searches and initialises.
+
+    Attributes:
+        init: ``auto`` | ``canonical`` | ``given``.
+        seed: base seed; frame t uses its own generator seeded from (seed, t), so that a resumed
+            run gives identical results.
+        spread_angle_rad, spread_mm: std of the Gaussian around the previous best pose from
+            which each frame's particles are drawn (DESIGN: covariance 0.01 in rad and m).
+        init_spread_angle_rad: limb-angle std of the first frame's search (``canonical``/``auto``).
+        init_heading_std_rad: heading std of ``canonical`` (whole circle: heading unknown).
+        auto_headings: heading hypotheses of ``auto`` (evenly spaced).
+        auto_arm_spread_rad: shoulder-angle std of ``auto`` (reaches an arm above the head).
+        auto_bidirectional_weight: weight of the two-way silhouette term during ``auto``.
+        auto_refinements: extra HPSO passes from the best hypothesis.
+        translation_window_mm: half-width of the translation bounds around the located centre
+            on the first frame.
+        lost_min_pixels, lost_min_views: a frame with fewer views showing at least that much
+            foreground is marked lost (last pose kept); the person is re-found when back.
+    """
+
+    init: str = "auto"
+    seed: int = 0
+    spread_angle_rad: float = 0.1
+    spread_mm: float = 100.0
+    init_spread_angle_rad: float = 0.5
+    init_heading_std_rad: float = math.pi
+    auto_headings: int = 8
+    auto_arm_spread_rad: float = 1.5
+    auto_bidirectional_weight: float = 1.0
+    auto_refinements: int = 1
+    translation_window_mm: float = 500.0
+    lost_min_pixels: int = 200
+    lost_min_views: int = 2
+
+    def __post_init__(self):
+        if self.init not in INIT_MODES:
+            raise ValueError(f"init must be one of {list(INIT_MODES)}, got {self.init!r}")
+
+
+@dataclass(frozen=True)
+class FrameResult:
+    """One tracked frame.
+
+    Attributes:
+        index: frame index in the tracked sequence.
+        pose: [31] estimate (framework order); joints: [15, 3] mm.
+        cost, edge, silhouette, overlap: the likelihood's terms at the estimate.
+        seconds: wall time of the frame; evaluations: cost evaluations spent.
+        lost: True when the person was not seen (pose kept from the previous frame).
+        error_mm: mean joint error against the ground truth, or None.
+    """
+
+    index: int
+    pose: torch.Tensor
+    joints: torch.Tensor
+    cost: float
+    edge: float
+    silhouette: float
+    overlap: float
+    seconds: float
+    evaluations: int
+    lost: bool
+    error_mm: float | None = None
+
+
+class CountingCost:
+    """Wraps a cost and counts the rows it evaluates."""
+
+    def __init__(self, cost):
+        self.cost = cost
+        self.evaluations = 0
+
+    def __call__(self, particles: torch.Tensor) -> torch.Tensor:
+        self.evaluations += int(particles.shape[0])
+        return self.cost(particles)
+
+
+def _spread(angle: float, mm: float, like: torch.Tensor) -> torch.Tensor:
+    s = torch.full((NUM_DOFS,), float(angle), dtype=like.dtype, device=like.device)
+    s[list(TRANSLATION_DOFS)] = float(mm)
+    return s
+
+
+class Tracker:
+    """Tracks one person with any optimiser of :mod:`torchtrack.optim`.
+
+    Args:
+        model: the subject's body model (its device and dtype are the run's).
+        cameras: the sequence's cameras.
+        optimiser: e.g. ``make_optimiser("hpso")``.
+        config: :class:`TrackerConfig`.
+        likelihood: :class:`LikelihoodConfig`.
+        observe_config: :class:`ObserveConfig`.
+        limits: ([31] lower, [31] upper) search limits; default the model's anatomical limits.
+    """
+
+    def __init__(self, model: BodyModel, cameras: Cameras, optimiser, *,
+                 config: TrackerConfig = TrackerConfig(), likelihood: LikelihoodConfig = LikelihoodConfig(),
+                 observe_config: ObserveConfig = ObserveConfig(), limits=None):
+        self.model = model
+        self.dtype, self.device = model.dtype, model.device
+        self.cameras = cameras.to(device=self.device, dtype=self.dtype)
+        self.optimiser = optimiser
+        self.config = config
+        self.likelihood = likelihood
+        self.observe_config = observe_config
+        lo, hi = default_limits(self.dtype, self.device) if limits is None else limits
+        self.bounds = Bounds(torch.as_tensor(lo, dtype=self.dtype, device=self.device),
+                             torch.as_tensor(hi, dtype=self.dtype, device=self.device))
+        self.background = None
+
+    # ------------------------------------------------------------------ helpers
+    def generator(self, t: int) -> torch.Generator:
+        """The frame's own generator, seeded from (seed, t)."""
+        g = torch.Generator(device=self.device)
+        g.manual_seed((int(self.config.seed) * 1_000_003 + int(t)) % (2 ** 63))
+        return g
+
+    def cost(self, observation, **overrides) -> PoseCost:
+        opts = {f.name: getattr(self.likelihood, f.name) for f in fields(self.likelihood)}
+        opts.update(overrides)
+        return PoseCost(self.model, self.cameras, observation, **opts)
+
+    def fit_background(self, sequence) -> None:
+        """Learn the background model from the sequence's empty-scene plates (if it has no masks)."""
+        from torchtrack.observe import BackgroundModel
+        if sequence.has_masks or sequence.background is None:
+            self.background = None
+            return
+        oc = self.observe_config
+        model = BackgroundModel(components=oc.background_components, morph_kernel=oc.morph_kernel,
+                                keep_largest=oc.keep_largest, shadows=oc.shadows)
+        plates = sequence.background
+        n = len(plates) if oc.background_frames <= 0 else min(oc.background_frames, len(plates))
+        model.fit(plates[t].images.to(device=self.device, dtype=self.dtype) for t in range(n))
+        self.background = model
+
+    def observe(self, frame):
+        from torchtrack.observe import observe
+        if frame.masks is None and self.background is None:
+            raise ValueError("frame has no masks and no background model was fitted: the sequence "
+                             "needs masks or empty-scene plates (Tracker.fit_background)")
+        oc = self.observe_config
+        return observe(frame.to(device=self.device, dtype=self.dtype), self.background,
+                       edge_threshold=oc.edge_threshold, exact_edges=oc.exact_edges)
+
+    def locate(self, observation) -> PersonLocation:
+        return locate_person(observation.foreground, self.cameras,
+                             min_pixels=self.config.lost_min_pixels, min_views=self.config.lost_min_views)
+
+    # ------------------------------------------------------------------ init
+    def start_pose(self, location: PersonLocation, heading: float = 0.0) -> torch.Tensor:
+        """[31] canonical pose at the located person (pelvis height from the hull's bottom)."""
+        shape = self.model.shape
+        leg = float(max(shape.lengths[2] + shape.lengths[3], shape.lengths[6] + shape.lengths[7]))
+        stature = leg + float(shape.lengths[0] + shape.lengths[17]) + ANKLE_HEIGHT_MM
+        c = location.centre.to(self.dtype)
+        if location.top - location.bottom > 0.75 * stature:     # standing: feet near the hull's bottom
+            z = location.bottom + leg + ANKLE_HEIGHT_MM - 40.0
+        else:                                                   # sitting / crouching
+            z = float(c[2])
+        t = torch.stack([c[0], c[1], c.new_tensor(z)])
+        return canonical_pose(shape, heading=heading, translation=t, dtype=self.dtype, device=self.device)
+
+    def _window_bounds(self, centre: torch.Tensor) -> Bounds:
+        lo, hi = self.bounds.lower.clone(), self.bounds.upper.clone()
+        w = self.config.translation_window_mm
+        idx = list(TRANSLATION_DOFS)
+        lo[idx] = torch.maximum(lo[idx], centre - w)
+        hi[idx] = torch.minimum(hi[idx], centre + w)
+        return Bounds(lo, hi)
+
+    def initialise(self, observation, location: PersonLocation, generator, sequence=None):
+        """First-frame pose and the evaluations it spent: ``(pose [31], evaluations)``."""
+        mode = self.config.init
+        if mode == "given":
+            if sequence is None or sequence.initial_pose is None:
+                raise ValueError("init='given' needs a sequence with an initial pose (initial_pose.txt)")
+            return sequence.initial_pose.to(device=self.device, dtype=self.dtype), 0
+        start = self.start_pose(location)
+        bounds = self._window_bounds(start[3:6])
+        if mode == "canonical":
+            cost = CountingCost(self.cost(observation))
+            spread = _spread(self.config.init_spread_angle_rad, self.config.spread_mm, start)
+            spread[2] = self.config.init_heading_std_rad
+            pose, _ = HPSO().run(cost, start, bounds, generator, spread=spread)
+            return pose, cost.evaluations
+        return self._auto(observation, location, bounds, generator)
+
+    def _auto(self, observation, location, bounds, generator):
+        """Heading hypotheses x HPSO with the two-way silhouette term, then refinement."""
+        cfg = self.config
+        cost = CountingCost(self.cost(observation, bidirectional_weight=cfg.auto_bidirectional_weight))
+        k = max(int(cfg.auto_headings), 1)
+        spread = _spread(cfg.init_spread_angle_rad, cfg.spread_mm, location.centre)
+        spread[2] = math.pi / k
+        spread[[16, 17, 18, 22, 23, 24]] = cfg.auto_arm_spread_rad
+        hpso = HPSO()
+        best_pose, best_cost = None, math.inf
+        for h in range(k):
+            start = self.start_pose(location, heading=2 * math.pi * h / k - math.pi)
+            pose, _ = hpso.run(cost, start, bounds, generator, spread=spread)
+            c = float(cost(pose[None])[0])
+            if c < best_cost:
+                best_pose, best_cost = pose, c
+        refine = _spread(cfg.spread_angle_rad, cfg.spread_mm, best_pose)
+        for _ in range(cfg.auto_refinements):
+            pose, _ = hpso.run(cost, best_pose, bounds, generator, spread=refine)
+            c = float(cost(pose[None])[0])
+            if c < best_cost:
+                best_pose, best_cost = pose, c
+        return best_pose, cost.evaluations
+
+    # ------------------------------------------------------------------ tracking
+    def track_frame(self, frame, previous_pose, previous_state, t: int, sequence=None):
+        """Track one frame. Returns ``(FrameResult, state)`` (state for filters, or None)."""
+        t0 = time.perf_counter()
+        observation = self.observe(frame)
+        generator = self.generator(t)
+        location = None
+        fg_views = int(((observation.foreground > 0.5).flatten(1).sum(1) >= self.config.lost_min_pixels).sum())
+        lost = fg_views < self.config.lost_min_views
+        evaluations = 0
+        state = previous_state
+        if lost:
+            pose = previous_pose if previous_pose is not None else None
+            state = None
+        elif previous_pose is None:
+            location = self.locate(observation)
+            if not location.found:
+                lost, pose = True, None
+            else:
+                pose, evaluations = self.initialise(observation, location, generator, sequence)
+                state = None
+        else:
+            cost = CountingCost(self.cost(observation))
+            spread = _spread(self.config.spread_angle_rad, self.config.spread_mm, previous_pose)
+            pose, state = self.optimiser.run(cost, previous_pose, self.bounds, generator,
+                                             spread=spread, previous=previous_state)
+            evaluations = cost.evaluations
+        if pose is None:   # never seen yet: nothing to report but NaNs
+            nan = torch.full((NUM_DOFS,), math.nan, dtype=self.dtype, device=self.device)
+            return FrameResult(t, nan, torch.full((15, 3), math.nan, dtype=self.dtype, device=self.device),
+                               math.nan, math.nan, math.nan, math.nan, time.perf_counter() - t0, 0, True), None
+        terms = self.cost(observation).terms(pose[None])
+        joints = self.model(pose[None]).joints[0]
+        result = FrameResult(t, pose.detach(), joints.detach(), float(terms.total[0]), float(terms.edge[0]),
+                             float(terms.silhouette[0]), float(terms.overlap[0]),
+                             time.perf_counter() - t0, evaluations, lost)
+        return result, state
+
+    def track(self, sequence, frames=None, *, writer=None, start_state=None, progress: bool = False):
+        """Track ``sequence`` (a :class:`~torchtrack.data.Sequence`), frame by frame.
+
+        Args:
+            sequence: the sequence (masks or empty-scene plates needed for the foreground).
+            frames: frame indices to track (default all), in order.
+            writer: a :class:`~torchtrack.track.results.RunWriter` receiving each frame as soon
+                as it is found (and the optimiser state, for ``--resume``).
+            start_state: ``(previous_pose [31] or None, optimiser state or None)`` to resume from.
+            progress: show a progress bar with the running error (or cost).
+        Returns:
+            list of :class:`FrameResult`.
+        """
+        from tqdm import tqdm
+
+        if self.background is None:
+            self.fit_background(sequence)
+        frames = list(range(len(sequence))) if frames is None else list(frames)
+        gt = sequence.ground_truth
+        previous_pose, state = start_state if start_state is not None else (None, None)
+        results = []
+        bar = tqdm(frames, desc="tracking", unit="frame", disable=not progress, leave=False)
+        errors = []
+        for t in bar:
+            result, state = self.track_frame(sequence[t], previous_pose, state, t, sequence)
+            if gt is not None and not math.isnan(result.cost):
+                err = float((result.joints.cpu().double() - gt[t]).norm(dim=-1).mean())
+                result = replace(result, error_mm=err)
+                errors.append(err)
+            if not math.isnan(result.cost):
+                previous_pose = result.pose
+            results.append(result)
+            if writer is not None:
+                writer.write(result, (previous_pose, state))
+            if progress:
+                bar.set_postfix({"error_mm": f"{sum(errors) / len(errors):.1f}"} if errors
+                                else {"cost": f"{result.cost:.3f}"})
+        return results
