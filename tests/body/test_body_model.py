@@ -213,18 +213,19 @@ def test_canonical_pose_batched():
 
 def test_canonical_cones_do_not_intersect():
     """No two non-adjacent cones of the standing pose overlap (sphere chains, all pairs)."""
-    from torchtrack.body.geometry import _sphere_chain
+    from torchtrack.body.geometry import sphere_chain
     state = BodyModel()(canonical_pose())
+    off, rad, ok = sphere_chain(state.radii, state.lengths)
+    origin, axis = state.cone_frames[0, :, :3, 3], state.cone_frames[0, :, :3, 2]
+    centres = origin[:, None] + off[..., None] * axis[:, None]
     adjacent = {(0, 1), (0, 3), (1, 2), (3, 4), (0, 5), (0, 7), (5, 6), (7, 8), (0, 9),
                 (5, 9), (7, 9), (1, 3)}  # joints share ends; the hips touch at the pelvis
     for a in range(10):
         for b in range(a + 1, 10):
             if (a, b) in adjacent:
                 continue
-            ca, ra, va = _sphere_chain(state, a)
-            cb, rb, vb = _sphere_chain(state, b)
-            d = torch.cdist(ca[0][va], cb[0][vb])
-            assert (d > ra[va][:, None] + rb[vb][None, :]).all(), (a, b)
+            d = torch.cdist(centres[a][ok[a]], centres[b][ok[b]])
+            assert (d > rad[a][ok[a]][:, None] + rad[b][ok[b]][None, :]).all(), (a, b)
 
 
 def test_urdf_is_text_with_all_dofs():

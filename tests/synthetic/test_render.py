@@ -88,9 +88,7 @@ def test_static_room_has_texture_and_clutter(renderer):
     room = renderer.room_colour()
     edges = (room[..., 1:, :] - room[..., :-1, :]).abs().amax(dim=1)
     assert float((edges > 0.04).float().mean()) > 0.01  # background edges exist
-    # the clutter boxes are seen, and the floor covers a good part of each view
-    o = torch.zeros(1, 3)
-    o[0, 2] = 1000.0
+    # the floor covers a good part of each view
     assert float(renderer.floor_mask().float().mean()) > 0.2
 
 
@@ -103,7 +101,8 @@ def test_trace_room_hits_floor_walls_boxes():
     assert hit.surface.tolist()[:2] == [FLOOR, WALL]
     assert torch.allclose(hit.depth[:2], torch.tensor([1000.0, 2500.0], dtype=torch.float64))
     assert int(hit.surface[2]) >= BOX  # the low cabinet against the +y wall
-    assert float(hit.points[2, 2]) == pytest.approx(750.0)  # its top
+    assert float(hit.points[2, 1]) == pytest.approx(2100.0)  # its front face, at z = 450
+    assert torch.allclose(hit.normals[2], torch.tensor([0.0, -1.0, 0.0], dtype=torch.float64))
     assert torch.allclose(hit.normals[0], torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64))
 
 

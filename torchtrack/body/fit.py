@@ -39,7 +39,7 @@ from .dofs import DOF_NAMES, NUM_DOFS, default_limits
 from .model import JOINT_NAMES, BodyModel
 from .pose import canonical_pose
 from .shape import CONE_NAMES, NUM_CONES, NUM_LENGTHS, BodyShape
-from .skeleton import euler_zxy
+from .skeleton import euler_zxy, frame_specs
 
 NUM_JOINTS = len(JOINT_NAMES)
 _J = {name: i for i, name in enumerate(JOINT_NAMES)}
@@ -119,7 +119,8 @@ def joint_lengths(joints: torch.Tensor) -> torch.Tensor:
     axis = _unit(lhip - rhip)                                                # [T, 3]
     out[:, 1] = ((lhip - pelvis) * axis).sum(-1)
     out[:, 5] = ((pelvis - rhip) * axis).sum(-1)
-    foot = pelvis + (((lhip + rhip) / 2 - pelvis) * axis).sum(-1, keepdim=True) * axis
+    mid = (lhip + rhip) / 2
+    foot = mid + ((pelvis - mid) * axis).sum(-1, keepdim=True) * axis            # on the hip line
     out[:, 0] = (j[:, _J["thorax"]] - foot).norm(dim=-1)
     for k, a, b in _SEGMENTS:
         out[:, k] = (j[:, _J[a]] - j[:, _J[b]]).norm(dim=-1)
@@ -301,7 +302,7 @@ def initial_poses(model: BodyModel, joints: torch.Tensor, limits=None) -> torch.
         lo, hi = limits
         centre = torch.where(torch.isfinite(lo + hi), (lo + hi) / 2, ref)
     L = model.shape.lengths.to(**dt)
-    A = model.tree_A_R.to(**dt)                                               # [12, 3, 3]
+    A = torch.tensor([spec.A[:3, :3].tolist() for spec in frame_specs(model.shape)], **dt)  # [12, 3, 3]
     pose = ref.expand(T, NUM_DOFS).clone()
 
     def seg(a, b):
@@ -348,17 +349,25 @@ def initial_poses(model: BodyModel, joints: torch.Tensor, limits=None) -> torch.
     pose[:, iy] = ty
     pose[:, _D["thorax_rz"]] = _wrap(torch.atan2(q[:, 0], q[:, 1]), centre[_D["thorax_rz"]])
 
-    frames = model.frames(pose)[:, :, :3, :3]                                 # [T, 13, 3, 3]
+    frames = _frame_rotations(model, pose)                                 # [T, 13, 3, 3]
     R_thorax = frames[:, 5]
     pose[:, [14, 15]] = _limb_angles(R_thorax @ A[5], seg("thorax", "l_shoulder"), None, -1, 0, (14, 15), *args)
     pose[:, [20, 21]] = _limb_angles(R_thorax @ A[8], seg("thorax", "r_shoulder"), None, -1, 0, (20, 21), *args)
     pose[:, [28, 29]] = _limb_angles(R_thorax @ A[11], seg("thorax", "head_top"), None, 1, 0, (28, 29), *args)
-    frames = model.frames(pose)[:, :, :3, :3]
+    frames = _frame_rotations(model, pose)
     pose[:, 16:20] = _limb_angles(frames[:, 6] @ A[6], seg("l_shoulder", "l_elbow"), seg("l_elbow", "l_wrist"),
                                   -1, -1, (16, 17, 18, 19), *args)
     pose[:, 22:26] = _limb_angles(frames[:, 9] @ A[9], seg("r_shoulder", "r_elbow"), seg("r_elbow", "r_wrist"),
                                   -1, -1, (22, 23, 24, 25), *args)
     return _unwrap_heading(pose)
+
+
+def _frame_rotations(model: BodyModel, pose: torch.Tensor) -> torch.Tensor:
+    """[T, 31] -> [T, 13, 3, 3] world rotations of the tree frames (``FRAME_NAMES`` order)."""
+    frames = model.frames(pose)
+    if isinstance(frames, tuple):       # (R [T, 13, 3, 3], t [T, 13, 3])
+        return frames[0]
+    return frames[..., :3, :3]          # [T, 13, 4, 4]
 
 
 def _unwrap_heading(pose: torch.Tensor) -> torch.Tensor:

@@ -11,43 +11,59 @@ TESTED_PAIRS: tuple[tuple[int, int], ...] = ((6, 0), (8, 0), (2, 4))
 MAX_SPHERES = 20
 
 
-def _sphere_chain(state: BodyState, cone: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Spheres approximating a cone: centres [N, S, 3], radii [S], validity [S] (S = 21)."""
-    b, t = state.radii[cone, 0], state.radii[cone, 1]
-    length = state.lengths[cone]
-    n = torch.clamp(torch.floor((length / torch.maximum(b, t) / 2).abs() + 0.5), max=MAX_SPHERES)
-    k = torch.arange(MAX_SPHERES + 1, dtype=state.joints.dtype, device=state.joints.device)
-    alpha = k / n
-    valid = k <= n
-    frame = state.cone_frames[:, cone]
-    origin = frame[:, :3, 3]
-    axis = frame[:, :3, 2] * length
-    centres = origin[:, None] + alpha[None, :, None] * axis[:, None]
-    radii = (b + alpha * (t - b)) / torch.sqrt(1 + ((t - b) / length) ** 2)
-    return centres, radii, valid
-
-
-def self_intersecting(state: BodyState) -> torch.Tensor:
-    """The framework's geometry test: spheres along the tested cone pairs overlap.
+def sphere_chain(radii: torch.Tensor, lengths: torch.Tensor):
+    """Sphere approximation of cones (shape only, pose-independent).
 
     Each cone is n + 1 spheres along its axis, n = min(int(|L| / max(b, t) / 2 + 0.5), 20),
     sphere k at fraction k / n with radius (b + k/n (t - b)) / sqrt(1 + ((t - b) / L)^2)
-    (scales ignored); two cones intersect when some pair has (ra + rb)^2 > d^2.
+    (the x/y scales are ignored, as in the framework).
+
+    Args:
+        radii: [C, 2] (bottom, top) radii; lengths: [C] signed lengths.
+    Returns:
+        (offset [C, S] signed distance of each sphere along the cone axis, radius [C, S],
+        valid [C, S] bool), S = 21.
+    """
+    b, t = radii[:, 0], radii[:, 1]
+    n = torch.clamp(torch.floor((lengths / torch.maximum(b, t) / 2).abs() + 0.5), max=MAX_SPHERES)
+    k = torch.arange(MAX_SPHERES + 1, dtype=radii.dtype, device=radii.device)
+    alpha = k / n[:, None]                                                # [C, S]
+    radius = (b[:, None] + alpha * (t - b)[:, None]) / torch.sqrt(1 + ((t - b) / lengths) ** 2)[:, None]
+    return alpha * lengths[:, None], radius, k <= n[:, None]
+
+
+def _pair_constants(state: BodyState):
+    a = [p[0] for p in TESTED_PAIRS]
+    b = [p[1] for p in TESTED_PAIRS]
+    off, rad, ok = sphere_chain(state.radii, state.lengths)
+    r2 = (rad[a][:, :, None] + rad[b][:, None, :]) ** 2                   # [3, S, S]
+    mask = ok[a][:, :, None] & ok[b][:, None, :]
+    return a, b, off[a], off[b], r2, mask
+
+
+def self_intersecting(state: BodyState, constants=None) -> torch.Tensor:
+    """The framework's geometry test: spheres along the tested cone pairs overlap.
+
+    Two cones intersect when some pair of their spheres has (ra + rb)^2 > d^2.
 
     Args:
         state: posed body with N poses.
+        constants: the shape's pair constants (:func:`pair_constants`), to skip recomputing them.
     Returns:
         [N] bool, True where the pose is invalid (some tested pair intersects).
     """
-    hit = torch.zeros(state.num_poses, dtype=torch.bool, device=state.joints.device)
-    for a, b in TESTED_PAIRS:
-        ca, ra, va = _sphere_chain(state, a)
-        cb, rb, vb = _sphere_chain(state, b)
-        d2 = ((ca[:, :, None] - cb[:, None, :]) ** 2).sum(-1)                # [N, S, S]
-        r2 = (ra[:, None] + rb[None, :]) ** 2
-        pair_valid = va[:, None] & vb[None, :]
-        hit |= ((r2 > d2) & pair_valid).flatten(1).any(1)
-    return hit
+    a, b, off_a, off_b, r2, mask = _pair_constants(state) if constants is None else constants
+    origin = state.cone_frames[..., :3, 3]                                # [N, 10, 3]
+    axis = state.cone_frames[..., :3, 2]
+    ca = origin[:, a, None] + off_a[..., None] * axis[:, a, None]         # [N, 3, S, 3]
+    cb = origin[:, b, None] + off_b[..., None] * axis[:, b, None]
+    d2 = ((ca[:, :, :, None] - cb[:, :, None]) ** 2).sum(-1)              # [N, 3, S, S]
+    return ((r2 > d2) & mask).flatten(1).any(1)
+
+
+def pair_constants(state: BodyState):
+    """Pose-independent constants of :func:`self_intersecting` for a shape (from any state)."""
+    return _pair_constants(state)
 
 
 def valid_pose(state: BodyState) -> torch.Tensor:

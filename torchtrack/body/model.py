@@ -8,7 +8,7 @@ from torch import nn
 
 from .dofs import NUM_DOFS
 from .shape import BodyShape
-from .skeleton import CONE_FRAMES, FRAME_NAMES, LeanTree, build_chain, lean_frames
+from .skeleton import CONE_FRAMES, FRAME_NAMES, LEVELS, LeanTree, build_chain, lean_frames
 
 #: The 15 evaluation joints (HumanEva layout).
 JOINT_NAMES: tuple[str, ...] = (
@@ -112,7 +112,17 @@ class BodyModel(nn.Module):
         self.register_buffer("angle_index", tree.angle_index, persistent=False)
         self.register_buffer("radii", self.shape.radii.clone(), persistent=False)
         self.register_buffer("cone_lengths", self.shape.cone_lengths.clone(), persistent=False)
-        self.register_buffer("scales", self.shape.scales.clone(), persistent=False)
+        self.register_buffer("col_scale", torch.cat([self.shape.scales, torch.ones(10, 1, dtype=torch.float64)], 1)[:, None, :],
+                             persistent=False)                              # [10, 1, 3] column scales
+        self.register_buffer("bottom_row", torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=torch.float64).view(1, 1, 1, 4),
+                             persistent=False)
+        for k, (parent_pos, local) in enumerate(tree.plan):
+            self.register_buffer(f"level{k}_parents", parent_pos, persistent=False)
+            self.register_buffer(f"level{k}_locals", local, persistent=False)
+        self.register_buffer("frame_inverse", tree.inverse, persistent=False)
+        self.register_buffer("cone_frame_index", torch.tensor(CONE_FRAMES), persistent=False)
+        self.register_buffer("joint_index", torch.tensor([c + 10 * e for c, e in JOINT_CONE_ENDS]),
+                             persistent=False)
         self._parents = tree.parents
         self._chains: dict = {}
 
@@ -129,6 +139,9 @@ class BodyModel(nn.Module):
         tree = LeanTree.__new__(LeanTree)
         tree.A_R, tree.a, tree.b = self.tree_A_R, self.tree_a, self.tree_b
         tree.angle_index, tree.parents = self.angle_index, self._parents
+        tree.plan = tuple((getattr(self, f"level{k}_parents"), getattr(self, f"level{k}_locals"))
+                          for k in range(len(LEVELS)))
+        tree.inverse = self.frame_inverse
         return tree
 
     def chain(self, dtype=None, device=None):
@@ -140,22 +153,22 @@ class BodyModel(nn.Module):
             self._chains[key] = build_chain(self.shape, dtype=dtype, device=device)
         return self._chains[key]
 
-    def frames(self, pose: torch.Tensor) -> torch.Tensor:
-        """[N, 31] pose -> [N, 13, 4, 4] unscaled tree frames (:data:`FRAME_NAMES` order)."""
+    def frames(self, pose: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """[N, 31] pose -> (R [N, 13, 3, 3], t [N, 13, 3]) unscaled tree frames (:data:`FRAME_NAMES`)."""
         pose = check_pose(pose)
         if self.fk == "lean":
             return lean_frames(pose, self._tree())
         return self._chain_frames(pose)
 
-    def _chain_frames(self, pose: torch.Tensor) -> torch.Tensor:
+    def _chain_frames(self, pose: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         from .dofs import DOF_NAMES
 
         chain = self.chain(pose.dtype, pose.device)
         names = chain.get_joint_parameter_names()
         th = pose[:, [DOF_NAMES.index(n) for n in names]]
         T = chain.forward_kinematics_tensor(th, analytical_grad=False)       # [F, N, 4, 4]
-        idx = [chain.frame_to_idx[n] for n in FRAME_NAMES]
-        return T[idx].transpose(0, 1)
+        T = T[[chain.frame_to_idx[n] for n in FRAME_NAMES]].transpose(0, 1)  # [N, 13, 4, 4]
+        return T[..., :3, :3], T[..., :3, 3]
 
     # -------------------------------------------------------------------- forward
     def forward(self, pose: torch.Tensor) -> BodyState:
@@ -166,20 +179,14 @@ class BodyModel(nn.Module):
         Returns:
             :class:`BodyState` with cone frames [N, 10, 4, 4] and joints [N, 15, 3].
         """
-        frames = self.frames(pose)                                            # [N, 13, 4, 4]
-        cones = frames[:, list(CONE_FRAMES)]                                  # [N, 10, 4, 4]
-        radii = self.radii.to(cones.dtype)
-        lengths = self.cone_lengths.to(cones.dtype)
-        scales = self.scales.to(cones.dtype)
-        origin = cones[..., :3, 3]
-        tip = origin + cones[..., :3, 2] * lengths[:, None]
-        ends = torch.stack([origin, tip], 2)                                  # [N, 10, 2, 3]
-        cone_idx = [c for c, _ in JOINT_CONE_ENDS]
-        end_idx = [e for _, e in JOINT_CONE_ENDS]
-        joints = ends[:, cone_idx, end_idx]                                   # [N, 15, 3]
-        col_scale = torch.cat([scales, scales.new_ones(10, 2)], 1)            # [10, 4]
-        cone_frames = cones * col_scale[:, None, :]
-        return BodyState(cone_frames=cone_frames, joints=joints, radii=radii, lengths=lengths)
+        R, t = self.frames(pose)
+        R, t = R[:, self.cone_frame_index], t[:, self.cone_frame_index]              # [N, 10, 3, 3], [N, 10, 3]
+        tip = t + R[..., 2] * self.cone_lengths[:, None]
+        joints = torch.cat([t, tip], 1)[:, self.joint_index]                 # [N, 15, 3]
+        top = torch.cat([R * self.col_scale, t.unsqueeze(-1)], -1)            # [N, 10, 3, 4]
+        bottom = self.bottom_row.expand(top.shape[0], 10, 1, 4)
+        cone_frames = torch.cat([top, bottom], -2)
+        return BodyState(cone_frames=cone_frames, joints=joints, radii=self.radii, lengths=self.cone_lengths)
 
     def extra_repr(self) -> str:
         return f"fk={self.fk!r}, stature~{float(self.shape.lengths[[3, 2, 0, 17]].sum()):.0f} mm"

@@ -119,60 +119,90 @@ class LeanTree:
     """Constants of the tree as tensors, for :func:`lean_frames`.
 
     Attributes:
-        A: [12, 4, 4], B: [12, 4, 4] the constant transforms of the 12 non-root frames.
-        angle_index: [12, 3] long, pose index of each frame's (x, y, z) angle (31 = zero).
-        parents: tuple of parent frame indices.
+        A_R: [12, 3, 3], a: [12, 3] rotation and translation of the constant A of the 12
+            non-root frames; b: [12, 3] the translation B (B is a pure translation).
+        angle_index: [13, 3] long, pose index of each frame's (x, y, z) angle (31 = zero);
+            row 0 is the pelvis (0, 1, 2).
+        parents: parent frame index of each of the 12 non-root frames.
     """
 
     def __init__(self, shape: BodyShape, dtype=torch.float64, device=None):
         specs = frame_specs(shape)
-        self.A = torch.tensor(np.stack([s.A for s in specs]), dtype=dtype, device=device)
-        self.B = torch.tensor(np.stack([s.B for s in specs]), dtype=dtype, device=device)
-        self.angle_index = torch.tensor([s.angles for s in specs], dtype=torch.long, device=device)
+        A = torch.tensor(np.stack([s.A for s in specs]), dtype=dtype, device=device)
+        B = torch.tensor(np.stack([s.B for s in specs]), dtype=dtype, device=device)
+        self.A_R, self.a, self.b = A[:, :3, :3], A[:, :3, 3], B[:, :3, 3]
+        self.angle_index = torch.tensor([(0, 1, 2)] + [s.angles for s in specs], dtype=torch.long,
+                                        device=device)
         self.parents = tuple(s.parent for s in specs)
-        # A @ E^-1 @ B with B a pure translation: rotation A_R E^-1, translation A_R E^-1 b + a.
-        self.A_R = self.A[:, :3, :3]
-        self.a = self.A[:, :3, 3]
-        self.b = self.B[:, :3, 3]
+        plan, inverse = _level_plan(self.parents)
+        #: per tree level, (positions of the parents among the frames computed so far [k],
+        #: indices of the level's frames among the 12 locals [k]), long tensors
+        self.plan = tuple((torch.tensor(p, device=device), torch.tensor(loc, device=device))
+                          for p, loc in plan)
+        #: [13] position of each frame (FRAME_NAMES order) in computation order
+        self.inverse = torch.tensor(inverse, device=device)
 
 
-def lean_frames(pose: torch.Tensor, tree: LeanTree) -> torch.Tensor:
-    """All 13 frames ``T_world_frame`` of the tree, in a few batched tensor operations.
+def euler_zxy_cs(c: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
+    """``Rz(z) Rx(x) Ry(y)`` from cosines and sines.
+
+    Args:
+        c, s: [..., 3] cos and sin of the (x, y, z) angles.
+    Returns:
+        [..., 3, 3].
+    """
+    cx, cy, cz = c.unbind(-1)
+    sx, sy, sz = s.unbind(-1)
+    szsx, czsx = sz * sx, cz * sx
+    return torch.stack([cz * cy - szsx * sy, -sz * cx, cz * sy + szsx * cy,
+                        sz * cy + czsx * sy, cz * cx, sz * sy - czsx * cy,
+                        -cx * sy, sx, cx * cy], -1).unflatten(-1, (3, 3))
+
+
+def euler_zxy(x: torch.Tensor, y: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+    """The framework's ``DMatrix(x, y, z, ZXY) = Rz(z) Rx(x) Ry(y)``.
+
+    Args:
+        x, y, z: [...] angles in radians.
+    Returns:
+        [..., 3, 3] rotation matrices.
+    """
+    ang = torch.stack([x, y, z], -1)
+    return euler_zxy_cs(ang.cos(), ang.sin())
+
+
+def _level_plan(parents: tuple[int, ...]):
+    """Per tree level: (positions of the parents in the frames computed so far, local indices)."""
+    order = [0]
+    plan = []
+    for level in LEVELS:
+        plan.append(([order.index(parents[i - 1]) for i in level], [i - 1 for i in level]))
+        order.extend(level)
+    inverse = [order.index(f) for f in range(len(FRAME_NAMES))]
+    return plan, inverse
+
+
+def lean_frames(pose: torch.Tensor, tree: LeanTree) -> tuple[torch.Tensor, torch.Tensor]:
+    """All 13 frames ``T_world_frame`` of the tree, in a few dozen batched tensor operations.
 
     Args:
         pose: [N, 31] framework-order pose (radians, mm).
         tree: the shape's constants, on the pose's device and dtype.
     Returns:
-        [N, 13, 4, 4] frames in :data:`FRAME_NAMES` order (unscaled rotations).
+        (R [N, 13, 3, 3], t [N, 13, 3]): rotations (unscaled) and origins (mm) of the frames in
+        :data:`FRAME_NAMES` order.
     """
     n = pose.shape[0]
-    padded = torch.cat([pose, pose.new_zeros(n, 1)], dim=1)                  # [N, 32]
-    ang = padded[:, tree.angle_index]                                         # [N, 12, 3]
-    # E^-1 = E^T
-    E_inv = euler_zxy(ang[..., 0], ang[..., 1], ang[..., 2]).transpose(-1, -2)  # [N, 12, 3, 3]
-    R_local = tree.A_R @ E_inv                                                # [N, 12, 3, 3]
-    t_local = (R_local @ tree.b.unsqueeze(-1)).squeeze(-1) + tree.a           # [N, 12, 3]
-
-    R_root = euler_zxy(pose[:, 0], pose[:, 1], pose[:, 2])                    # [N, 3, 3]
-    R = [R_root] + [None] * 12
-    t = [pose[:, 3:6]] + [None] * 12
-    for level in LEVELS:
-        idx = list(level)
-        par = [tree.parents[i - 1] for i in idx]
-        Rp = torch.stack([R[p] for p in par], 1)                              # [N, k, 3, 3]
-        tp = torch.stack([t[p] for p in par], 1)                              # [N, k, 3]
-        Rl = R_local[:, [i - 1 for i in idx]]
-        tl = t_local[:, [i - 1 for i in idx]]
-        Rw = Rp @ Rl
-        tw = (Rp @ tl.unsqueeze(-1)).squeeze(-1) + tp
-        for j, i in enumerate(idx):
-            R[i] = Rw[:, j]
-            t[i] = tw[:, j]
-    Rall = torch.stack(R, 1)                                                  # [N, 13, 3, 3]
-    tall = torch.stack(t, 1)                                                  # [N, 13, 3]
-    top = torch.cat([Rall, tall.unsqueeze(-1)], -1)                           # [N, 13, 3, 4]
-    bottom = pose.new_tensor([0.0, 0.0, 0.0, 1.0]).expand(n, 13, 1, 4)
-    return torch.cat([top, bottom], -2)
+    ang = torch.cat([pose, pose.new_zeros(n, 1)], 1)[:, tree.angle_index]          # [N, 13, 3]
+    E = euler_zxy_cs(ang.cos(), ang.sin())                                           # [N, 13, 3, 3]
+    R_local = tree.A_R @ E[:, 1:].transpose(-1, -2)                                  # A E^-1
+    t_local = (R_local * tree.b[:, None, :]).sum(-1) + tree.a                        # A E^-1 b + a
+    R, t = E[:, :1], pose[:, None, 3:6]
+    for parent_pos, local in tree.plan:
+        Rp, tp = R[:, parent_pos], t[:, parent_pos]
+        R = torch.cat([R, Rp @ R_local[:, local]], 1)
+        t = torch.cat([t, (Rp * t_local[:, local, None, :]).sum(-1) + tp], 1)
+    return R[:, tree.inverse], t[:, tree.inverse]
 
 
 # ---------------------------------------------------------------- URDF / pk chain

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from torchtrack.body.geometry import self_intersecting
+from torchtrack.body.geometry import pair_constants, self_intersecting
 from torchtrack.body.model import BodyModel, BodyState, check_pose
 from torchtrack.cameras import Cameras
 
@@ -187,6 +187,7 @@ class PoseCost(nn.Module):
         self.register_buffer("limit_lower", lo, persistent=False)
         self.register_buffer("limit_upper", hi, persistent=False)
         self._fg_points = self._fg_point_valid = None
+        self._pairs = None
         self._edges_flat = self.edges.reshape(-1)
         self._fg_flat = self.foreground.reshape(-1)
         self.compiled = compile
@@ -216,7 +217,9 @@ class PoseCost(nn.Module):
             sil, n_sil = _pooled_mean(1.0 - f, f_in)
         total = edge + sil
         if self.reject_invalid:
-            valid = ~self_intersecting(state)
+            if self._pairs is None:
+                self._pairs = pair_constants(state)
+            valid = ~self_intersecting(state, self._pairs)
             total = total + self.invalid_penalty * (~valid).to(total.dtype)
         else:
             valid = torch.ones_like(edge, dtype=torch.bool)

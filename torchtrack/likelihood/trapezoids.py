@@ -26,21 +26,19 @@ def trapezoid_corners_world(state: BodyState, eyes: torch.Tensor) -> torch.Tenso
     """
     A = state.cone_frames[..., :3, :3]                                # [N, L, 3, 3] scaled rotation
     origin = state.cone_frames[..., :3, 3]                            # [N, L, 3]
-    inv_scale2 = 1.0 / (A * A).sum(-2)                                # [N, L, 3]  (1/sx^2, 1/sy^2, 1)
+    Axy = A[..., :2]                                                  # [N, L, 3, 2] scaled x, y columns
+    inv_scale2 = 1.0 / (Axy * Axy).sum(-2)                            # [N, L, 2]  (1/sx^2, 1/sy^2)
     rel = eyes[:, None, None, :] - origin                             # [V, N, L, 3]
-    e = torch.einsum("nlij,vnli->vnlj", A, rel) * inv_scale2          # A^-1 = S^-2 A^T
-    rx, ry = -e[..., 0], -e[..., 1]                                   # r = (0, 0, L/2) - e
-    norm = torch.sqrt(rx * rx + ry * ry)
-    dx, dy = -ry / norm, rx / norm                                    # [V, N, L]
-    b, t = state.radii[:, 0], state.radii[:, 1]                       # [L]
-    L = state.lengths
-    zero = torch.zeros_like(dx)
-    # local corners [V, N, L, 4, 3]
-    sx = torch.stack([-b * dx, -t * dx, t * dx, b * dx], -1)
-    sy = torch.stack([-b * dy, -t * dy, t * dy, b * dy], -1)
-    sz = torch.stack([zero, zero + L, zero + L, zero], -1)
-    local = torch.stack([sx, sy, sz], -1)
-    return torch.einsum("nlij,vnlkj->vnlki", A, local) + origin[None, :, :, None, :]
+    e = (Axy * rel[..., None]).sum(-2) * inv_scale2                   # [V, N, L, 2]  (A^-1 = S^-2 A^T)
+    # r = (0, 0, L/2) - e and d = (-r_y, r_x) / |r_xy| = (e_y, -e_x) / |e_xy|
+    d = torch.stack([e[..., 1], -e[..., 0]], -1) / torch.linalg.vector_norm(e, dim=-1, keepdim=True)
+    D = (Axy * d[..., None, :]).sum(-1)                               # [V, N, L, 3] world direction of d
+    b, t, L = state.radii[:, 0], state.radii[:, 1], state.lengths
+    coef = torch.stack([-b, -t, t, b], -1)                            # [L, 4] signed radii of p0..p3
+    height = torch.stack([torch.zeros_like(L), L, L, torch.zeros_like(L)], -1)   # [L, 4]
+    axis = A[..., 2]                                                  # [N, L, 3]
+    return (origin[:, :, None] + height[..., None] * axis[:, :, None]
+            + coef[..., None] * D[..., None, :])
 
 
 def cone_trapezoids(state: BodyState, cameras: Cameras) -> torch.Tensor:

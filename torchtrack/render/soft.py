@@ -81,7 +81,7 @@ def _image_scale(image_size, V: int, size: tuple[int, int], ref: Tensor, where: 
     H, W = size
     out = torch.tensor([W, H], dtype=ref.dtype, device=ref.device)
     if image_size is None:
-        return out.expand(V, 2)
+        return torch.ones_like(out).expand(V, 2)
     img = torch.as_tensor(image_size, device=ref.device).to(ref.dtype)
     if img.shape == (2,):
         img = img.expand(V, 2)
@@ -150,7 +150,7 @@ def _pass(quads: Tensor, valid: Tensor, size: tuple[int, int], tau: float, caps:
     index = ys[..., :, None] * W + xs[..., None, :]                   # [n, V, L, Hb, Wb]
     acc = torch.zeros(n * V, H * W, dtype=dtype, device=device)
     acc = acc.scatter_add(1, index.reshape(n * V, -1), values.reshape(n * V, -1))
-    out = -torch.expm1(acc) if tau > 0 else (acc > 0).to(dtype)
+    out = (0.0 - torch.expm1(acc)) if tau > 0 else (acc > 0).to(dtype)   # 0 - x: no -0.0
     return out.reshape(n, V, H, W)
 
 

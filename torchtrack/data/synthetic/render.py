@@ -112,7 +112,7 @@ def _seed(seed: int, stream: int, index: int) -> int:
 
 def shade_person(points: Tensor, normals: Tensor, local: Tensor, normals_local: Tensor,
                  material: Tensor, light: Tensor, settings: RenderSettings) -> Tensor:
-    """Colour of body surface points.
+    """Colour of body surface points (each material's texture on its own points only).
 
     Args:
         points: [Q, 3] hit points, world mm.
@@ -125,36 +125,64 @@ def shade_person(points: Tensor, normals: Tensor, local: Tensor, normals_local: 
     Returns:
         [Q, 3] linear colour (albedo times light) before camera effects.
     """
-    dtype, device = points.dtype, points.device
-
-    def rgb(c: tuple[float, float, float]) -> Tensor:
-        return torch.tensor(c, dtype=dtype, device=device)
-
-    axial = local[:, 2]
-    angle = torch.atan2(local[:, 1], local[:, 0])  # 0 = front, +-pi/2 = sides
-    around = angle * 40.0  # ~ mm around a limb
-    fine = value_noise(axial / 14.0, around / 14.0, seed=41)[:, None]
-    skin = rgb(settings.skin) * (0.93 + 0.09 * fine)
-    band = stripes(axial, 75.0, duty=0.4, soft=0.12)[:, None]
-    shirt = torch.lerp(rgb(settings.shirt), rgb(settings.shirt_stripe), band) * (0.95 + 0.07 * fine)
-    denim = fractal_noise(axial / 5.0, around / 5.0, seed=43, octaves=2)[:, None]
-    seam = 1.0 - 0.35 * smoothstep(1.0 - (angle.abs() - math.pi / 2).abs() / 0.12)[:, None]
-    trousers = rgb(settings.trousers) * (0.80 + 0.35 * denim) * seam
-    shoes = rgb(settings.shoes) * (0.85 + 0.4 * fine)
-    nx, ny, nz = normals_local.unbind(-1)
-    hair_region = (nz > 0.30) | ((nx < -0.15) & (nz > -0.55)) | ((ny.abs() > 0.8) & (nz > 0.05))
-    hair = rgb(settings.hair) * (0.75 + 0.5 * value_noise(around / 3.0, axial / 30.0, seed=47)[:, None])
-    eyes = (nx > 0.80) & (ny.abs() > 0.15) & (ny.abs() < 0.42) & (nz > 0.02) & (nz < 0.22)
-    mouth = (nx > 0.85) & (ny.abs() < 0.2) & (nz > -0.42) & (nz < -0.34)
-    head = torch.where(hair_region[:, None], hair, skin)
-    head = torch.where((eyes | mouth)[:, None], rgb((0.15, 0.08, 0.07)).expand_as(head), head)
-    m = material[:, None]
-    albedo = torch.where(m == Material.SKIN, skin,
-             torch.where(m == Material.SHIRT, shirt,
-             torch.where(m == Material.TROUSERS, trousers,
-             torch.where(m == Material.SHOES, shoes, head))))
+    albedo = torch.empty_like(points)
+    for m, texture in enumerate(_MATERIALS):  # five materials, each on its own points
+        idx = (material == m).nonzero().squeeze(1)
+        if idx.numel():
+            albedo[idx] = texture(local[idx], normals_local[idx], settings)
     lambert = (normals * light).sum(-1, keepdim=True).clamp_min(0.0)
     return albedo.clamp(0.0, 1.0) * (settings.ambient + settings.diffuse * lambert)
+
+
+def _rgb(c: tuple[float, float, float], like: Tensor) -> Tensor:
+    return torch.tensor(c, dtype=like.dtype, device=like.device)
+
+
+def _coords(local: Tensor) -> tuple[Tensor, Tensor]:
+    """(axial mm, angle rad) texture coordinates: angle 0 = front, +-pi/2 = the sides."""
+    return local[:, 2], torch.atan2(local[:, 1], local[:, 0])
+
+
+def _skin(local: Tensor, normals_local: Tensor, st: RenderSettings) -> Tensor:
+    axial, angle = _coords(local)
+    fine = value_noise(axial / 14.0, angle * (40.0 / 14.0), seed=41)[:, None]
+    return _rgb(st.skin, local) * (0.93 + 0.09 * fine)
+
+
+def _shirt(local: Tensor, normals_local: Tensor, st: RenderSettings) -> Tensor:
+    axial, angle = _coords(local)
+    band = stripes(axial, 75.0, duty=0.4, soft=0.12)[:, None]
+    fine = value_noise(axial / 14.0, angle * (40.0 / 14.0), seed=41)[:, None]
+    return torch.lerp(_rgb(st.shirt, local), _rgb(st.shirt_stripe, local), band) * (0.95 + 0.07 * fine)
+
+
+def _trousers(local: Tensor, normals_local: Tensor, st: RenderSettings) -> Tensor:
+    axial, angle = _coords(local)
+    denim = fractal_noise(axial / 5.0, angle * 8.0, seed=43, octaves=2)[:, None]
+    seam = 1.0 - 0.35 * smoothstep(1.0 - (angle.abs() - math.pi / 2).abs() / 0.12)[:, None]
+    return _rgb(st.trousers, local) * (0.80 + 0.35 * denim) * seam
+
+
+def _shoes(local: Tensor, normals_local: Tensor, st: RenderSettings) -> Tensor:
+    axial, angle = _coords(local)
+    fine = value_noise(axial / 14.0, angle * (40.0 / 14.0), seed=41)[:, None]
+    return _rgb(st.shoes, local) * (0.85 + 0.4 * fine)
+
+
+def _head(local: Tensor, normals_local: Tensor, st: RenderSettings) -> Tensor:
+    """Hair on the top, back and sides of the head; a face with eyes and a mouth in front."""
+    axial, angle = _coords(local)
+    nx, ny, nz = normals_local.unbind(-1)
+    hair_region = (nz > 0.30) | ((nx < -0.15) & (nz > -0.55)) | ((ny.abs() > 0.8) & (nz > 0.05))
+    hair = _rgb(st.hair, local) * (0.75 + 0.5 * value_noise(angle * 13.0, axial / 30.0, seed=47)[:, None])
+    head = torch.where(hair_region[:, None], hair, _skin(local, normals_local, st))
+    eyes = (nx > 0.80) & (ny.abs() > 0.15) & (ny.abs() < 0.42) & (nz > 0.02) & (nz < 0.22)
+    mouth = (nx > 0.85) & (ny.abs() < 0.2) & (nz > -0.42) & (nz < -0.34)
+    return torch.where((eyes | mouth)[:, None], _rgb((0.15, 0.08, 0.07), local).expand_as(head), head)
+
+
+# in Material id order: SKIN, SHIRT, TROUSERS, SHOES, HEAD
+_MATERIALS = (_skin, _shirt, _trousers, _shoes, _head)
 
 
 def _shadow_segments(body: BodyPrimitives) -> tuple[Tensor, Tensor, Tensor]:
@@ -205,7 +233,7 @@ def _gaussian_blur(images: Tensor, sigma: float) -> Tensor:
     """Separable Gaussian blur of [V, C, H, W] images (replicated borders), as shifted sums."""
     if sigma <= 0:
         return images
-    radius = max(1, int(math.ceil(2.5 * sigma)))
+    radius = max(1, int(round(2.0 * sigma)))  # truncated at about 2 sigma
     weights = [math.exp(-0.5 * (i / sigma) ** 2) for i in range(-radius, radius + 1)]
     total = sum(weights)
     H, W = images.shape[-2:]
