@@ -4,7 +4,9 @@
         [--device cpu] [--dtype float32]
 
 Prints name=value lines: setup_s (rays and the static room, once per rig), frame_s (median
-seconds per frame, the person, its shadow, camera effects), fps, and the same with the plate.
+wall seconds per frame: the person, its shadow, camera effects), fps, frame_cpu_s (CPU seconds
+of all threads per frame; on a loaded machine wall time overstates the cost), and the frame
+rate with the per-frame plate as well.
 """
 from __future__ import annotations
 
@@ -42,13 +44,14 @@ def main(argv=None) -> None:
     sync()
     setup = time.perf_counter() - t0
     renderer.render(body.frame(0), 0)  # warm-up
-    times, with_plate = [], []
+    times, with_plate, cpu = [], [], []
     for t in range(1, args.frames + 1):
         sync()
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         renderer.render(body.frame(t), t)
         sync()
         times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
     for t in range(1, min(args.frames, 5) + 1):
         t0 = time.perf_counter()
         renderer.render(body.frame(t), t, plate=True)
@@ -64,6 +67,8 @@ def main(argv=None) -> None:
     print(f"setup_s={setup:.3f}")
     print(f"frame_s={frame_s:.4f}")
     print(f"fps={1.0 / frame_s:.3f}")
+    # CPU seconds of all threads per frame: on a shared machine wall time overstates the cost
+    print(f"frame_cpu_s={statistics.median(cpu):.4f}")
     print(f"frame_with_plate_s={plate_s:.4f}")
     print(f"fps_with_plate={1.0 / plate_s:.3f}")
 

@@ -1,0 +1,195 @@
+"""``python -m torchtrack.run``: track a person through a sequence (or the built-in demo).
+
+    python -m torchtrack.run                                    # demo: renders the built-in walk, tracks it
+    python -m torchtrack.run --data SEQ --algo hpso --out runs/x
+    python -m torchtrack.run --data SEQ --config configs/apf_setup_b.yaml --set optim.particles=800
+
+The device is chosen here, once (``--device auto|cpu|cuda``); nothing else picks one.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+from torchtrack.config import ConfigError, RunConfig, load_config, merge, to_dict
+
+ALGOS = ("hpso", "apf", "pf", "pso")
+
+
+def pick_device(name: str) -> torch.device:
+    """``auto`` -> cuda where available, else cpu; ``cuda`` without CUDA is an error."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name == "cuda" and not torch.cuda.is_available():
+        raise SystemExit("error: --device cuda, but CUDA is not available here (use --device cpu or auto)")
+    if name not in ("cpu", "cuda"):
+        raise SystemExit(f"error: --device must be auto, cpu or cuda, got {name!r}")
+    return torch.device(name)
+
+
+def parse_frames(text: str | None) -> slice:
+    """``"a:b[:step]"`` (any part may be empty) -> slice."""
+    if text is None:
+        return slice(None)
+    parts = text.split(":")
+    if not 1 <= len(parts) <= 3:
+        raise ConfigError(f"--frames: expected a:b[:step], got {text!r}")
+    try:
+        vals = [int(p) if p.strip() else None for p in parts]
+    except ValueError:
+        raise ConfigError(f"--frames: expected integers in a:b[:step], got {text!r}") from None
+    if len(vals) == 1:
+        return slice(vals[0], vals[0] + 1)
+    if len(vals) == 3 and vals[2] is not None and vals[2] <= 0:
+        raise ConfigError(f"--frames: step must be positive, got {text!r}")
+    return slice(*vals)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m torchtrack.run", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--data", help="sequence folder (Brown/HumanEva, torchtrack or utrecht layout); "
+                                  "omitted: the built-in demo")
+    p.add_argument("--config", action="append", default=[], metavar="FILE.yaml",
+                   help="YAML config (several are applied in order)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config field by its dotted name, e.g. optim.particles=20")
+    p.add_argument("--algo", help=f"optimiser: {'|'.join(ALGOS)} (pf/apf default to Setup A)")
+    p.add_argument("--device", default="auto", help="auto|cpu|cuda (default auto)")
+    p.add_argument("--frames", help="a:b[:step] frames to track")
+    p.add_argument("--init", help="auto|canonical|given")
+    p.add_argument("--seed", type=int)
+    p.add_argument("--out", help="run folder (default runs/latest)")
+    p.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    return p
+
+
+def resolve_config(args) -> RunConfig:
+    cfg = load_config(args.config, args.set)
+    flags = {}
+    if args.data is not None:
+        flags["data"] = args.data
+    if args.algo is not None:
+        if args.algo.lower() not in ALGOS:
+            raise ConfigError(f"unknown --algo {args.algo!r}; valid: {list(ALGOS)}")
+        flags["algo"] = args.algo.lower()
+    if args.frames is not None:
+        flags["frames"] = args.frames
+    if args.out is not None:
+        flags["out"] = args.out
+    tracker = {}
+    if args.init is not None:
+        tracker["init"] = args.init
+    if args.seed is not None:
+        tracker["seed"] = args.seed
+    if tracker:
+        flags["tracker"] = tracker
+    cfg = merge(cfg, flags)
+    if cfg.algo not in ALGOS:
+        raise ConfigError(f"unknown algo {cfg.algo!r}; valid: {list(ALGOS)}")
+    if cfg.dtype not in ("float32", "float64"):
+        raise ConfigError(f"dtype must be float32 or float64, got {cfg.dtype!r}")
+    parse_frames(cfg.frames)
+    return cfg
+
+
+def demo_sequence(cfg: RunConfig, device, progress: bool = True) -> Path:
+    """Render (once, cached) the demo's synthetic sequence and return its folder."""
+    import json
+
+    from torchtrack.data.mocap import load_motion
+    from torchtrack.data.synthetic.pipeline import synthesize
+
+    d = cfg.demo
+    key = f"{d.motion.replace(':', '_').replace('/', '_')}_{d.frames}f_{d.views}v_{d.size[0]}x{d.size[1]}_s{d.seed}"
+    folder = Path(d.cache).expanduser() / key
+    done = folder / "sequence.yaml"
+    if done.exists():
+        import yaml
+        meta = yaml.safe_load(done.read_text()) or {}
+        if meta.get("complete") and meta.get("num_frames") == d.frames:
+            return folder
+    motion = load_motion(d.motion)
+    motion = motion[: d.frames]
+    print(f"demo: rendering {d.frames} frames of {d.motion} into {folder}", file=sys.stderr)
+    synthesize(motion, folder, views=d.views, size=tuple(d.size), seed=d.seed, overwrite=True,
+               progress=progress, source=d.motion)
+    json.dumps({})
+    return folder
+
+
+def make_optimiser_for(cfg: RunConfig, sequence, dtype):
+    """The configured optimiser; filters get the sequence's std (or the default) as noise."""
+    from torchtrack.body import default_std
+    from torchtrack.optim import make_optimiser, optimiser_fields
+
+    params = dict(cfg.optim)
+    if cfg.algo in ("pf", "apf") and params.get("noise_std") is None and "noise_std" in optimiser_fields(cfg.algo):
+        std = sequence.pose_std if sequence.pose_std is not None else default_std()
+        params["noise_std"] = tuple(float(x) for x in std)
+    try:
+        return make_optimiser(cfg.algo, **params)
+    except (TypeError, KeyError) as err:
+        raise ConfigError(f"optim: {err.args[0] if err.args else err}") from None
+
+
+def run(cfg: RunConfig, device: torch.device, resume: bool = False, progress: bool = True) -> dict:
+    """Track as configured; returns the run's summary (also in ``metrics.json``)."""
+    from torchtrack.body import BodyModel, BodyShape
+    from torchtrack.data import load_sequence
+    from torchtrack.track import Tracker
+    from torchtrack.track.results import RunWriter
+
+    dtype = getattr(torch, cfg.dtype)
+    data = cfg.data if cfg.data is not None else str(demo_sequence(cfg, device, progress))
+    sequence = load_sequence(data)[parse_frames(cfg.frames)]
+    if len(sequence) == 0:
+        raise ConfigError(f"--frames {cfg.frames!r} selects no frame of the {len(load_sequence(data))}-frame sequence")
+    shape = sequence.body_shape if sequence.body_shape is not None else BodyShape.default()
+    model = BodyModel(shape).to(device=device, dtype=dtype)
+    optimiser = make_optimiser_for(cfg, sequence, dtype)
+    tracker = Tracker(model, sequence.cameras, optimiser, config=cfg.tracker, likelihood=cfg.likelihood,
+                      observe_config=cfg.observe)
+    resolved = to_dict(cfg)
+    resolved["data"] = data
+    writer = RunWriter(cfg.out, resolved, resume=resume)
+    start = writer.start_state()
+    done = {r.index for r in writer.previous}
+    todo = [t for t in range(len(sequence)) if t not in done]
+    t0 = time.perf_counter()
+    results = tracker.track(sequence, todo, writer=writer, start_state=start, progress=progress)
+    summary = writer.finish(results, sequence=sequence, model=model, cameras=tracker.cameras,
+                            overlays=cfg.overlays, title=f"torchtrack {cfg.algo} on {sequence.name}",
+                            extra={"algo": cfg.algo, "device": str(device), "wall_seconds": time.perf_counter() - t0,
+                                   "data": data})
+    return summary
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        cfg = resolve_config(args)
+        device = pick_device(args.device)
+        summary = run(cfg, device, resume=args.resume, progress=not args.quiet)
+    except ConfigError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    except (FileNotFoundError, ValueError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 1
+    err = summary.get("mean_error_mm")
+    line = (f"{summary['frames']} frames, {summary['seconds_per_frame']:.2f} s/frame"
+            + (f", mean joint error {err:.1f} mm (std {summary['std_error_mm']:.1f})" if err is not None
+               else f", mean overlap {summary['mean_overlap']:.3f}"))
+    print(line)
+    print(f"results in {cfg.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

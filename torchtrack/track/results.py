@@ -1,0 +1,179 @@
+"""Run folders: results streamed frame by frame, resumable, and a short report at the end.
+
+Layout of a run folder:
+
+- ``config.yaml``: the resolved configuration;
+- ``frames.jsonl``: one JSON line per tracked frame, appended (and flushed) as soon as the
+  frame is found: index, pose [31], joints [15][3] mm, cost, edge, silhouette, overlap,
+  seconds, evaluations, lost, error_mm;
+- ``checkpoint.pt``: the last frame's pose and optimiser state (for ``--resume``);
+- at the end: ``poses.npy`` [T, 31] (framework order), ``joints.npy`` [T, 15, 3] mm,
+  ``metrics.json`` (per frame and a summary), ``error.png`` (or ``overlap.png``),
+  ``overlays/frame_XXXXXX.png`` and ``report.md``.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .tracker import FrameResult
+
+
+def _result_to_json(r: FrameResult) -> dict:
+    d = {k: v for k, v in asdict(r).items() if k not in ("pose", "joints")}
+    d["pose"] = r.pose.detach().cpu().double().tolist()
+    d["joints"] = r.joints.detach().cpu().double().tolist()
+    return d
+
+
+def _result_from_json(d: dict) -> FrameResult:
+    d = dict(d)
+    d["pose"] = torch.tensor(d["pose"], dtype=torch.float64)
+    d["joints"] = torch.tensor(d["joints"], dtype=torch.float64)
+    return FrameResult(**d)
+
+
+class RunWriter:
+    """Writes a run folder as the tracker goes.
+
+    Args:
+        out: the run folder.
+        config: the resolved configuration as a plain dict (written to ``config.yaml``).
+        resume: continue the run already in ``out`` (its configuration must be the same).
+    """
+
+    def __init__(self, out: str | Path, config: dict, resume: bool = False):
+        import yaml
+
+        self.out = Path(out)
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.frames_path = self.out / "frames.jsonl"
+        self.checkpoint_path = self.out / "checkpoint.pt"
+        cfg_path = self.out / "config.yaml"
+        text = yaml.safe_dump(config, sort_keys=False)
+        self.previous: list[FrameResult] = []
+        if resume:
+            if not cfg_path.exists():
+                raise FileNotFoundError(f"--resume: no run to resume in {self.out} (no config.yaml)")
+            old = yaml.safe_load(cfg_path.read_text())
+            if old != yaml.safe_load(text):
+                diff = sorted(k for k in set(old) | set(config) if old.get(k) != config.get(k))
+                raise ValueError(f"--resume: the configuration differs from the run in {self.out} "
+                                 f"(keys {diff}); use another --out or the same settings")
+            if self.frames_path.exists():
+                lines = [ln for ln in self.frames_path.read_text().splitlines() if ln.strip()]
+                try:
+                    self.previous = [_result_from_json(json.loads(ln)) for ln in lines]
+                except json.JSONDecodeError:       # a line cut by an interruption: drop it
+                    self.previous = [_result_from_json(json.loads(ln)) for ln in lines[:-1]]
+                self.frames_path.write_text("".join(json.dumps(_result_to_json(r)) + "\n" for r in self.previous))
+        else:
+            if self.frames_path.exists():
+                self.frames_path.unlink()
+            if self.checkpoint_path.exists():
+                self.checkpoint_path.unlink()
+        cfg_path.write_text(text)
+
+    def start_state(self):
+        """``(previous_pose, optimiser_state)`` to continue from, or None for a fresh run."""
+        if not self.previous or not self.checkpoint_path.exists():
+            return None
+        ck = torch.load(self.checkpoint_path, weights_only=False)
+        if ck["index"] != self.previous[-1].index:
+            raise ValueError(f"--resume: checkpoint of frame {ck['index']} does not match the last "
+                             f"written frame {self.previous[-1].index} in {self.frames_path}")
+        return ck["pose"], ck["state"]
+
+    def write(self, result: FrameResult, carry) -> None:
+        """Append one frame (and the state needed to resume after it)."""
+        with open(self.frames_path, "a") as f:
+            f.write(json.dumps(_result_to_json(result)) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+        pose, state = carry
+        tmp = self.checkpoint_path.with_suffix(".tmp")
+        torch.save({"index": result.index, "pose": pose, "state": state}, tmp)
+        os.replace(tmp, self.checkpoint_path)
+
+    # ------------------------------------------------------------------ finish
+    def finish(self, results: list[FrameResult], *, sequence=None, model=None, cameras=None,
+               overlays: int = 3, title: str = "torchtrack run", extra: dict | None = None) -> dict:
+        """Write the arrays, metrics, plot, overlays and report; returns the summary."""
+        results = sorted({r.index: r for r in self.previous + results}.values(), key=lambda r: r.index)
+        poses = np.stack([r.pose.cpu().double().numpy() for r in results])
+        joints = np.stack([r.joints.cpu().double().numpy() for r in results])
+        np.save(self.out / "poses.npy", poses)
+        np.save(self.out / "joints.npy", joints)
+        errors = [r.error_mm for r in results if r.error_mm is not None and not math.isnan(r.error_mm)]
+        tracked = [r for r in results if not math.isnan(r.cost)]
+        summary = {
+            "frames": len(results),
+            "lost_frames": sum(r.lost for r in results),
+            "mean_error_mm": float(np.mean(errors)) if errors else None,
+            "std_error_mm": float(np.std(errors)) if errors else None,
+            "mean_overlap": float(np.mean([r.overlap for r in tracked])) if tracked else None,
+            "mean_cost": float(np.mean([r.cost for r in tracked])) if tracked else None,
+            "seconds_per_frame": float(np.mean([r.seconds for r in results[1:]] or [results[0].seconds])),
+            "first_frame_seconds": float(results[0].seconds),
+            "evaluations_per_frame": float(np.mean([r.evaluations for r in results[1:]] or [0])),
+        }
+        summary.update(extra or {})
+        per_frame = [{k: v for k, v in _result_to_json(r).items() if k not in ("pose", "joints")} for r in results]
+        (self.out / "metrics.json").write_text(json.dumps({"summary": summary, "frames": per_frame}, indent=1))
+        figures = [self._plot(results)]
+        if sequence is not None and model is not None and overlays > 0:
+            figures += self._overlays(results, sequence, model, cameras or sequence.cameras, overlays)
+        self._report(title, summary, figures)
+        return summary
+
+    def _plot(self, results) -> str:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        has_gt = any(r.error_mm is not None for r in results)
+        x = [r.index for r in results]
+        y = [r.error_mm if has_gt else r.overlap for r in results]
+        fig, ax = plt.subplots(figsize=(6, 3))
+        ax.plot(x, y, lw=1.5)
+        ax.set_xlabel("frame")
+        ax.set_ylabel("mean joint error (mm)" if has_gt else "overlap O_n")
+        ax.grid(alpha=0.3)
+        name = "error.png" if has_gt else "overlap.png"
+        fig.tight_layout()
+        fig.savefig(self.out / name, dpi=100)
+        plt.close(fig)
+        return name
+
+    def _overlays(self, results, sequence, model, cameras, count) -> list[str]:
+        from torchtrack.vis import save_overlay
+        (self.out / "overlays").mkdir(exist_ok=True)
+        picks = sorted(set(np.linspace(0, len(results) - 1, min(count, len(results))).round().astype(int).tolist()))
+        names = []
+        for i in picks:
+            r = results[i]
+            if math.isnan(r.cost):
+                continue
+            pose = r.pose.to(device=model.device, dtype=model.dtype)
+            state = model(pose[None])
+            frame = sequence[r.index]
+            name = f"overlays/frame_{r.index:06d}.png"
+            save_overlay(self.out / name, frame.to(device=model.device, dtype=model.dtype),
+                         cameras.to(device=model.device, dtype=model.dtype), state)
+            names.append(name)
+        return names
+
+    def _report(self, title, summary, figures) -> None:
+        lines = [f"# {title}", "", "| metric | value |", "|---|---|"]
+        for k, v in summary.items():
+            lines.append(f"| {k} | {v:.4g} |" if isinstance(v, float) else f"| {k} | {v} |")
+        lines.append("")
+        for f in figures:
+            lines.append(f"![{f}]({f})")
+            lines.append("")
+        (self.out / "report.md").write_text("\n".join(lines))
