@@ -32,8 +32,8 @@ def test_refinement_recovers_the_pose(golden):
     dofs = TRANS + ANGLES
     scale = torch.tensor([10.0] * 3 + [0.05] * 5, dtype=dt)          # mm, rad per unit
     x = torch.zeros(len(dofs), dtype=dt, requires_grad=True)
-    opt = torch.optim.Adam([x], lr=0.15)
-    sched = torch.optim.lr_scheduler.ExponentialLR(opt, gamma=0.99)
+    opt = torch.optim.Adam([x], lr=0.2)
+    sched = torch.optim.lr_scheduler.ExponentialLR(opt, gamma=0.985)
 
     def pose(x):
         p = start.clone()
@@ -45,9 +45,9 @@ def test_refinement_recovers_the_pose(golden):
 
     assert joint_error(start) > 60.0
     losses = []
-    for step in range(130):
+    for step in range(100):
         opt.zero_grad()
-        tau = 2.0 if step < 65 else 1.0                              # coarse to fine, pixels
+        tau = 2.0 if step < 50 else 1.0                              # coarse to fine, pixels
         sil = render_silhouettes(model(pose(x)), cams, size=(120, 160), tau=tau, support=5.0)
         loss = ((sil[0] - mask) ** 2).mean()
         loss.backward()

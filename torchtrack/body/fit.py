@@ -446,7 +446,7 @@ def _levenberg_marquardt(fun, pose, iterations: int, project=None) -> torch.Tens
         cost[rows] = torch.where(accept, c_new, c_a)
         l_new = torch.where(accept, l_a / 3, l_a * 4).clamp(1e-10, 1e10)
         lam[rows] = l_new
-        done = (accept & (gain < 1e-12)) | (~accept & (l_new >= 1e10)) | (c_new < 1e-20)
+        done = (accept & (gain < 1e-9)) | (~accept & (l_new >= 1e10)) | (c_new < 1e-20)
         active[rows] = ~done
     return pose
 

@@ -43,9 +43,17 @@ class SampleSet:
     sil_cone: torch.Tensor
 
 
+#: Segment counts are capped at this many segments (a guard for degenerate projections: a cone
+#: crossing a camera's image plane projects to sides of millions of pixels). Far above any side
+#: that lies in a real image (a 5 px step covers 20 000 px), so framework counts are unchanged.
+MAX_SEGMENTS = 4096
+
+
 def segment_counts(length: torch.Tensor, step: float, minimum: int) -> torch.Tensor:
-    """The framework's ``max(int(length / step + 0.5), minimum)`` for lengths >= 0 (same dtype)."""
-    return torch.clamp(torch.floor(length / step + 0.5), min=minimum)
+    """The framework's ``max(int(length / step + 0.5), minimum)`` for lengths >= 0 (same dtype),
+    capped at :data:`MAX_SEGMENTS` (non-finite lengths count as ``minimum``)."""
+    n = torch.clamp(torch.floor(length / step + 0.5), min=minimum, max=MAX_SEGMENTS)
+    return torch.nan_to_num(n, nan=float(minimum))
 
 
 def _slots(counts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

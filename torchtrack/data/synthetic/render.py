@@ -201,7 +201,9 @@ def floor_shadow(floor_xy: Tensor, body: BodyPrimitives, light: Tensor, strength
     """Soft shadow of the body on the floor plane z = 0.
 
     Each primitive is treated as a capsule (an ellipsoid as a capsule along its longest axis),
-    projected onto the floor along the light; the penumbra widens with height.
+    projected onto the floor along the light; the penumbra widens with height. A floor point
+    takes the darkest of the shadows on it, and only (point, primitive) pairs within the
+    primitive's shadow box are evaluated.
 
     Args:
         floor_xy: [Q, 2] floor points (x, y), mm.
@@ -214,19 +216,22 @@ def floor_shadow(floor_xy: Tensor, body: BodyPrimitives, light: Tensor, strength
     """
     a, b, r = _shadow_segments(body)
     shear = light[:2] / light[2]
-
-    def on_floor(p: Tensor) -> Tensor:
-        return p[:, :2] - p[:, 2:3] * shear
-
-    a2, b2 = on_floor(a), on_floor(b)  # [S, 2]
+    a2 = a[:, :2] - a[:, 2:3] * shear  # [S, 2] on the floor
+    b2 = b[:, :2] - b[:, 2:3] * shear
     height = 0.5 * (a[:, 2] + b[:, 2]).clamp_min(0.0)
     width = 30.0 + 0.12 * height  # penumbra, mm
-    pa = floor_xy[:, None, :] - a2[None]  # [Q, S, 2]
-    ba = (b2 - a2)[None]
-    s = ((pa * ba).sum(-1) / (ba * ba).sum(-1).clamp_min(1e-9)).clamp(0.0, 1.0)
-    dist = torch.linalg.vector_norm(pa - s[..., None] * ba, dim=-1)
-    cover = smoothstep((r[None] + 0.5 * width[None] - dist) / width[None])
-    return strength * (1.0 - torch.prod(1.0 - cover, dim=-1))
+    reach = (r + width)[:, None]
+    lo, hi = torch.minimum(a2, b2) - reach, torch.maximum(a2, b2) + reach  # [S, 2]
+    near = ((floor_xy[:, None] >= lo[None]) & (floor_xy[:, None] <= hi[None])).all(-1)  # [Q, S]
+    q, s = near.nonzero(as_tuple=True)
+    pa = floor_xy[q] - a2[s]
+    ba = b2[s] - a2[s]
+    u = ((pa * ba).sum(-1) / (ba * ba).sum(-1).clamp_min(1e-9)).clamp(0.0, 1.0)
+    dist = torch.linalg.vector_norm(pa - u[:, None] * ba, dim=-1)
+    cover = smoothstep((r[s] + 0.5 * width[s] - dist) / width[s])
+    shade = floor_xy.new_zeros(floor_xy.shape[0])
+    shade.scatter_reduce_(0, q, cover, reduce="amax")
+    return strength * shade
 
 
 def _gaussian_blur(images: Tensor, sigma: float) -> Tensor:
