@@ -199,3 +199,17 @@ def test_optional_terms(scene):
     assert terms.limit is not None and float(terms.limit[0]) == 0.0
     assert float(terms.limit[1]) == pytest.approx(0.9 ** 2)
     assert terms.bidirectional is None
+
+
+def test_degenerate_projection_is_guarded(scene):
+    """A cone crossing a camera's image plane neither explodes the sample count nor counts."""
+    lk, obs, cams, shape = scene
+    cost = PoseCost(BodyModel(shape), cams, obs)
+    pose = torch.tensor(lk["poses"][60]).clone()
+    bad = pose.clone()
+    bad[3:6] = cams.centres[0] + torch.tensor([0.0, 0.0, -300.0], dtype=torch.float64)  # inside camera 1
+    terms = cost.terms(torch.stack([pose, bad]))
+    assert torch.isfinite(terms.total).all()
+    assert terms.edge[0] == pytest.approx(float(lk["edge_mean"][60]), abs=1e-9)
+    s = cost.samples(BodyModel(shape)(torch.stack([pose, bad])))
+    assert s.edge_uv.shape[2] < 5000 and s.sil_uv.shape[2] < 20000

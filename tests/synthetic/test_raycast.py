@@ -1,6 +1,5 @@
 import math
 
-import pytest
 import torch
 
 from torchtrack.data.synthetic.raycast import (closest_on_segments, intersect_capsules,

@@ -26,7 +26,7 @@ from torchtrack.cameras import Cameras
 
 from . import fused
 from .samples import SampleSet, sample_points
-from .trapezoids import cone_trapezoids
+from .trapezoids import cone_trapezoids, guard_trapezoids
 
 
 @dataclass(frozen=True)
@@ -200,7 +200,8 @@ class PoseCost(nn.Module):
     # --------------------------------------------------------------- stages
     def samples(self, state: BodyState) -> SampleSet:
         """Sample points of the posed body in every view (see :mod:`.samples`)."""
-        traps = cone_trapezoids(state, self.cameras)
+        H, W = self.edges.shape[-2:]
+        traps = guard_trapezoids(cone_trapezoids(state, self.cameras), H, W)
         return sample_points(traps, self.edge_step, self.silhouette_step, self.min_segments)
 
     def terms(self, particles: torch.Tensor) -> CostTerms:
@@ -238,8 +239,8 @@ class PoseCost(nn.Module):
 
     def _nearest_terms(self, state: BodyState):
         """Exact-framework means and counts through the fused sums of :mod:`.fused`."""
-        traps = cone_trapezoids(state, self.cameras)
         H, W = self.edges.shape[-2:]
+        traps = guard_trapezoids(cone_trapezoids(state, self.cameras), H, W)
         e_sum, e_n = fused.edge_sums(traps, self._edges_flat, H, W, self.edge_step,
                                      self.min_segments, core=self._edge_core)
         s_sum, s_n = fused.silhouette_sums(traps, self._fg_flat, H, W, self.silhouette_step,

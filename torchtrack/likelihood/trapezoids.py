@@ -54,3 +54,26 @@ def cone_trapezoids(state: BodyState, cameras: Cameras) -> torch.Tensor:
     V, N, L = corners.shape[:3]
     uv = cameras.project(corners.reshape(V, N, L * 4, 3)).uv          # [V, N, L*4, 2]
     return uv.reshape(V, N, L, 4, 2).transpose(0, 1)
+
+
+#: Where :func:`guard_trapezoids` puts degenerate trapezoids: far outside any image.
+OFF_IMAGE = -1.0e5
+
+
+def guard_trapezoids(traps: torch.Tensor, height: int, width: int, margin: float | None = None) -> torch.Tensor:
+    """Move degenerate trapezoids off the image so that none of their samples count.
+
+    A trapezoid with a non-finite corner, or a corner more than ``margin`` pixels outside the
+    image (default: one image size), comes from a cone crossing a camera's image plane or seen
+    through the folded rim of the distortion polynomial; its sample counts would explode while
+    none of its samples mean anything. Real poses seen by the cameras never reach that far out.
+
+    Args:
+        traps: [N, V, L, 4, 2] corners.
+    Returns:
+        [N, V, L, 4, 2] the same, with degenerate trapezoids collapsed to :data:`OFF_IMAGE`.
+    """
+    m = float(max(height, width)) if margin is None else float(margin)
+    u, v = traps[..., 0], traps[..., 1]
+    ok = (torch.isfinite(traps).all(-1) & (u > -m) & (u < width + m) & (v > -m) & (v < height + m)).all(-1)
+    return torch.where(ok[..., None, None], traps, traps.new_tensor(OFF_IMAGE))

@@ -340,28 +340,55 @@ def filter_blobs(mask: torch.Tensor, min_area: int = 0, keep_largest: int | None
     return keep.gather(1, slot).view(v, 1, h, w)
 
 
+def fill_holes(mask: torch.Tensor) -> torch.Tensor:
+    """Fill the holes of binary masks: background regions that do not touch the image border.
+
+    Args:
+        mask: [V, 1, H, W] bool.
+    Returns:
+        [V, 1, H, W] bool.
+    """
+    bg = ~mask.bool()
+    labels = connected_components(bg)                                   # -1 on the foreground
+    v, _, h, w = labels.shape
+    border = torch.zeros(h, w, dtype=torch.bool, device=mask.device)
+    border[0, :] = border[-1, :] = border[:, 0] = border[:, -1] = True
+    flat = labels.view(v, -1)
+    slot = torch.where(flat >= 0, flat, torch.full_like(flat, h * w))
+    touches = torch.zeros(v, h * w + 1, dtype=torch.bool, device=mask.device)
+    touches.scatter_(1, torch.where(border.view(1, -1), slot, torch.full_like(slot, h * w)), True)
+    hole = bg.view(v, -1) & ~touches.gather(1, slot)
+    return (mask.bool().view(v, -1) | hole).view(v, 1, h, w)
+
+
 def clean_mask(
-    mask: torch.Tensor, kernel_size: int = 3, min_area: int = 0, keep_largest: int | None = None
+    mask: torch.Tensor, kernel_size: int = 3, min_area: int = 0, keep_largest: int | None = None,
+    close_kernel: int | None = None, holes: bool = False,
 ) -> torch.Tensor:
-    """Morphological opening then closing (square kernel), then :func:`filter_blobs`.
+    """Morphological opening then closing (square kernels), :func:`filter_blobs`, hole filling.
 
     Args:
         mask: [V, 1, H, W] bool or float in {0, 1}.
-        kernel_size: side of the square structuring element; 0 or 1 skips the morphology.
+        kernel_size: side of the opening's square structuring element (0 or 1: no opening).
         min_area: see :func:`filter_blobs`.
         keep_largest: see :func:`filter_blobs`.
+        close_kernel: side of the closing's element (None: ``kernel_size``; 0 or 1: none).
+        holes: fill holes (background regions not touching the border) after the blob filter.
 
     Returns:
         [V, 1, H, W] bool.
     """
     out = mask.bool()
+    close_kernel = kernel_size if close_kernel is None else close_kernel
+    dtype = torch.float32 if not mask.is_floating_point() else mask.dtype
+    x = out.to(dtype)
+    # The unfold engine is several times faster than kornia's 'auto' choice on the CPU.
     if kernel_size > 1:
-        dtype = torch.float32 if not mask.is_floating_point() else mask.dtype
-        kernel = torch.ones(kernel_size, kernel_size, device=mask.device, dtype=dtype)
-        # The unfold engine is several times faster than kornia's 'auto' choice on the CPU.
-        x = KM.closing(KM.opening(out.to(dtype), kernel, engine="unfold"), kernel, engine="unfold")
-        out = x > 0.5
-    return filter_blobs(out, min_area, keep_largest)
+        x = KM.opening(x, torch.ones(kernel_size, kernel_size, device=mask.device, dtype=dtype), engine="unfold")
+    if close_kernel > 1:
+        x = KM.closing(x, torch.ones(close_kernel, close_kernel, device=mask.device, dtype=dtype), engine="unfold")
+    out = filter_blobs(x > 0.5, min_area, keep_largest)
+    return fill_holes(out) if holes else out
 
 
 def _iter_frames(frames) -> Iterable[torch.Tensor]:
@@ -382,7 +409,10 @@ class BackgroundModel:
 
     Args:
         components .. shadow_tau: see :class:`MixtureParams`.
-        morph_kernel: square kernel side of the opening and closing (0 or 1: none).
+        morph_kernel: square kernel side of the opening (and of the closing unless
+            ``close_kernel`` is given; 0 or 1: none).
+        close_kernel: square kernel side of the closing (None: ``morph_kernel``).
+        fill_holes: fill holes inside the blobs (a textured shirt that matches the wall).
         min_blob_area: remove foreground blobs smaller than this many pixels (0: keep all).
         keep_largest: keep only this many of the largest blobs per view (None: keep all).
 
@@ -414,6 +444,8 @@ class BackgroundModel:
         morph_kernel: int = 5,
         min_blob_area: int = 0,
         keep_largest: int | None = None,
+        close_kernel: int | None = None,
+        fill_holes: bool = False,
     ):
         self.params = MixtureParams(
             components=components,
@@ -434,6 +466,8 @@ class BackgroundModel:
         if keep_largest is not None and keep_largest < 1:
             raise ValueError(f"expected keep_largest >= 1 or None, got {keep_largest}")
         self.morph_kernel = int(morph_kernel)
+        self.close_kernel = None if close_kernel is None else int(close_kernel)
+        self.fill_holes = bool(fill_holes)
         self.min_blob_area = int(min_blob_area)
         self.keep_largest = keep_largest
         self.state: MixtureState | None = None
@@ -495,7 +529,8 @@ class BackgroundModel:
             [V, 1, H, W] in {0.0, 1.0}, in the images' dtype and device.
         """
         raw = self.foreground_raw(images)
-        mask = clean_mask(raw, self.morph_kernel, self.min_blob_area, self.keep_largest)
+        mask = clean_mask(raw, self.morph_kernel, self.min_blob_area, self.keep_largest,
+                          close_kernel=self.close_kernel, holes=self.fill_holes)
         return mask.to(images.dtype)
 
     def to(self, device=None, dtype=None) -> "BackgroundModel":

@@ -51,7 +51,9 @@ class ObserveConfig:
     exact_edges: bool = True
     background_components: int = 5
     background_frames: int = 0        # 0: every empty-scene plate of the sequence
-    morph_kernel: int = 5
+    morph_kernel: int = 3             # opening: removes speckle, keeps thin limbs
+    close_kernel: int = 7             # closing: bridges gaps
+    fill_holes: bool = True           # a shirt that matches the wall leaves holes
     keep_largest: int = 1             # foreground blobs kept per view (one person)
     shadows: bool = True
 
@@ -189,6 +191,7 @@ class Tracker:
             return
         oc = self.observe_config
         model = BackgroundModel(components=oc.background_components, morph_kernel=oc.morph_kernel,
+                                close_kernel=oc.close_kernel, fill_holes=oc.fill_holes,
                                 keep_largest=oc.keep_largest, shadows=oc.shadows)
         plates = sequence.background
         n = len(plates) if oc.background_frames <= 0 else min(oc.background_frames, len(plates))

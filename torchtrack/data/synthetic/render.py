@@ -3,7 +3,7 @@
 Per pixel one ray from `Cameras.rays` (so the lens distortion is exact), intersected
 analytically with the room (once per view, cached: colour split into its ambient and direct
 light parts, depth, floor points) and, per frame, with the person's capsules and ellipsoids
-only inside the person's projected bounding box. Shading is Lambertian (one directional light
+only where a primitive's projected box covers the pixel (16 x 16 tiles, then per pixel). Shading is Lambertian (one directional light
 plus ambient); clothes, skin, shoes and hair have procedural textures that move with the body.
 An optional soft shadow darkens the floor's direct light under the body. Then a slight
 optical blur, a per-frame and per-view gain and colour jitter (lighting changes) and Gaussian
@@ -15,14 +15,14 @@ Everything is batched over views and pixels, in the cameras' dtype and device.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor
 
 from torchtrack.cameras import Cameras
-from torchtrack.data.synthetic.person import BodyPrimitives, Material
+from torchtrack.data.synthetic.person import BodyPrimitives
 from torchtrack.data.synthetic.raycast import capsule_hit, closest_on_segments, ellipsoid_hit
 from torchtrack.data.synthetic.scene import FLOOR, Room, default_room, trace_room
 from torchtrack.data.synthetic.textures import fractal_noise, smoothstep, stripes, value_noise
@@ -305,7 +305,6 @@ class SceneRenderer:
         self._room_direct = torch.cat(direct)
         self._floor_xy = torch.cat(floor_xy)  # [V*H*W, 2]
         self._is_floor = torch.cat(is_floor)
-        self.room_surface = None
 
     @property
     def num_views(self) -> int:
