@@ -413,6 +413,7 @@ class BackgroundModel:
             ``close_kernel`` is given; 0 or 1: none).
         close_kernel: square kernel side of the closing (None: ``morph_kernel``).
         fill_holes: fill holes inside the blobs (a textured shirt that matches the wall).
+        shadow_value: foreground value of pixels removed only by the shadow test (0: binary).
         min_blob_area: remove foreground blobs smaller than this many pixels (0: keep all).
         keep_largest: keep only this many of the largest blobs per view (None: keep all).
 
@@ -446,6 +447,7 @@ class BackgroundModel:
         keep_largest: int | None = None,
         close_kernel: int | None = None,
         fill_holes: bool = False,
+        shadow_value: float = 0.0,
     ):
         self.params = MixtureParams(
             components=components,
@@ -468,6 +470,9 @@ class BackgroundModel:
         self.morph_kernel = int(morph_kernel)
         self.close_kernel = None if close_kernel is None else int(close_kernel)
         self.fill_holes = bool(fill_holes)
+        if not 0.0 <= shadow_value <= 1.0:
+            raise ValueError(f"expected shadow_value in [0, 1], got {shadow_value}")
+        self.shadow_value = float(shadow_value)
         self.min_blob_area = int(min_blob_area)
         self.keep_largest = keep_largest
         self.state: MixtureState | None = None
@@ -520,18 +525,28 @@ class BackgroundModel:
         return classify_foreground(self.state, images.to(self.state.means.dtype), self.params)
 
     def foreground(self, images: torch.Tensor) -> torch.Tensor:
-        """The cleaned-up binary foreground.
+        """The cleaned-up foreground.
+
+        With shadow suppression and ``shadow_value`` > 0, pixels that only the shadow test
+        removes (a floor shadow, but also dark hair or clothes in front of a lighter wall) get
+        ``shadow_value`` instead of 0: they are ambiguous, not background.
 
         Args:
             images: [V, C, H, W] float in [0, 1].
 
         Returns:
-            [V, 1, H, W] in {0.0, 1.0}, in the images' dtype and device.
+            [V, 1, H, W] in {0, shadow_value, 1}, in the images' dtype and device.
         """
         raw = self.foreground_raw(images)
         mask = clean_mask(raw, self.morph_kernel, self.min_blob_area, self.keep_largest,
-                          close_kernel=self.close_kernel, holes=self.fill_holes)
-        return mask.to(images.dtype)
+                          close_kernel=self.close_kernel, holes=self.fill_holes).to(images.dtype)
+        if self.params.shadows and self.shadow_value > 0:
+            plain = dataclasses.replace(self.params, shadows=False)
+            raw_all = classify_foreground(self.state, images.to(self.state.means.dtype), plain)
+            loose = clean_mask(raw_all, self.morph_kernel, self.min_blob_area, self.keep_largest,
+                               close_kernel=self.close_kernel, holes=self.fill_holes).to(images.dtype)
+            mask = torch.maximum(mask, self.shadow_value * loose)
+        return mask
 
     def to(self, device=None, dtype=None) -> "BackgroundModel":
         """Move the learnt state to ``device`` / ``dtype`` (in place; returns self)."""

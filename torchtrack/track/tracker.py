@@ -56,6 +56,7 @@ class ObserveConfig:
     fill_holes: bool = True           # a shirt that matches the wall leaves holes
     keep_largest: int = 1             # foreground blobs kept per view (one person)
     shadows: bool = True
+    shadow_value: float = 0.5         # pixels only the shadow test removes are ambiguous
 
 
 @dataclass(frozen=True)
@@ -76,6 +77,10 @@ class TrackerConfig:
         auto_refinements: extra HPSO passes from the best hypothesis.
         translation_window_mm: half-width of the translation bounds around the located centre
             on the first frame.
+        track_window_mm: half-width of the translation bounds around the previous frame's
+            position on every later frame. PSO's inertia starts at w = 2, so a swarm first flies
+            out to its bounds: with the whole room as bounds it lands where the body leaves the
+            images and the few samples still inside cost nothing.
         lost_min_pixels, lost_min_views: a frame with fewer views showing at least that much
             foreground is marked lost (last pose kept); the person is re-found when back.
     """
@@ -91,6 +96,7 @@ class TrackerConfig:
     auto_bidirectional_weight: float = 1.0
     auto_refinements: int = 1
     translation_window_mm: float = 500.0
+    track_window_mm: float = 300.0
     lost_min_pixels: int = 200
     lost_min_views: int = 2
 
@@ -192,7 +198,8 @@ class Tracker:
         oc = self.observe_config
         model = BackgroundModel(components=oc.background_components, morph_kernel=oc.morph_kernel,
                                 close_kernel=oc.close_kernel, fill_holes=oc.fill_holes,
-                                keep_largest=oc.keep_largest, shadows=oc.shadows)
+                                keep_largest=oc.keep_largest, shadows=oc.shadows,
+                                shadow_value=oc.shadow_value)
         plates = sequence.background
         n = len(plates) if oc.background_frames <= 0 else min(oc.background_frames, len(plates))
         model.fit(plates[t].images.to(device=self.device, dtype=self.dtype) for t in range(n))
@@ -225,9 +232,10 @@ class Tracker:
         t = torch.stack([c[0], c[1], c.new_tensor(z)])
         return canonical_pose(shape, heading=heading, translation=t, dtype=self.dtype, device=self.device)
 
-    def _window_bounds(self, centre: torch.Tensor) -> Bounds:
+    def _window_bounds(self, centre: torch.Tensor, window: float | None = None) -> Bounds:
+        """The search limits with the translation narrowed to ``centre`` +- ``window`` mm."""
         lo, hi = self.bounds.lower.clone(), self.bounds.upper.clone()
-        w = self.config.translation_window_mm
+        w = self.config.translation_window_mm if window is None else window
         idx = list(TRANSLATION_DOFS)
         lo[idx] = torch.maximum(lo[idx], centre - w)
         hi[idx] = torch.minimum(hi[idx], centre + w)
@@ -298,7 +306,8 @@ class Tracker:
         else:
             cost = CountingCost(self.cost(observation))
             spread = _spread(self.config.spread_angle_rad, self.config.spread_mm, previous_pose)
-            pose, state = self.optimiser.run(cost, previous_pose, self.bounds, generator,
+            bounds = self._window_bounds(previous_pose[3:6], self.config.track_window_mm)
+            pose, state = self.optimiser.run(cost, previous_pose, bounds, generator,
                                              spread=spread, previous=previous_state)
             evaluations = cost.evaluations
         if pose is None:   # never seen yet: nothing to report but NaNs
