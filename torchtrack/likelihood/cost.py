@@ -188,8 +188,8 @@ class PoseCost(nn.Module):
         self.register_buffer("limit_upper", hi, persistent=False)
         self._fg_points = self._fg_point_valid = None
         self._pairs = None
-        self._edges_flat = self.edges.reshape(-1)
-        self._fg_flat = self.foreground.reshape(-1)
+        self._edge_maps = fused.error_maps((1.0 - self.edges) ** 2)
+        self._sil_maps = fused.error_maps(1.0 - self.foreground)
         self.compiled = compile
         if compile:
             self._edge_core = torch.compile(fused.edge_core, dynamic=True)
@@ -241,10 +241,10 @@ class PoseCost(nn.Module):
         """Exact-framework means and counts through the fused sums of :mod:`.fused`."""
         H, W = self.edges.shape[-2:]
         traps = guard_trapezoids(cone_trapezoids(state, self.cameras), H, W)
-        e_sum, e_n = fused.edge_sums(traps, self._edges_flat, H, W, self.edge_step,
-                                     self.min_segments, core=self._edge_core)
-        s_sum, s_n = fused.silhouette_sums(traps, self._fg_flat, H, W, self.silhouette_step,
-                                           self.min_segments, core=self._sil_core)
+        e_sum, e_n = fused.edge_sums(traps, self._edge_maps, self.edge_step, self.min_segments,
+                                     core=self._edge_core).unbind(-1)
+        s_sum, s_n = fused.silhouette_sums(traps, self._sil_maps, self.silhouette_step, self.min_segments,
+                                           core=self._sil_core).unbind(-1)
         one = torch.ones_like(e_sum)
         edge = torch.where(e_n > 0, e_sum / e_n.clamp(min=1), one)
         sil = torch.where(s_n > 0, s_sum / s_n.clamp(min=1), one)
@@ -253,19 +253,31 @@ class PoseCost(nn.Module):
     def _bidirectional(self, state: BodyState) -> torch.Tensor:
         """[N] share of the image foreground that the model does not cover.
 
-        The soft rasteriser's rule (sigmoid(-sdf / tau) per projected cone, combined as
+        The soft rasteriser's rule (sigmoid(-d / tau) per projected cone, combined as
         1 - prod(1 - p)) evaluated at ``coverage_points`` foreground pixels per view (a regular
-        subsample of the foreground, chosen once per observation) instead of a dense grid.
+        subsample of the foreground, chosen once per observation) instead of a dense grid, with
+        d the largest signed distance to the trapezoid's four edge lines (exact inside a convex
+        quad, a lower bound of the Euclidean distance outside, which only matters within a few
+        tau of the outline).
         """
-        from torchtrack.render.sdf import convex_polygon_sdf
         if self._fg_points is None:
-            self._fg_points, self._fg_point_valid = foreground_points(self.foreground, self.coverage_points)
-        traps = cone_trapezoids(state, self.cameras)                        # [N, V, L, 4, 2]
-        pts = self._fg_points[None, :, :, None, :]                          # [1, V, M, 1, 2]
-        sdf = convex_polygon_sdf(pts, traps[:, :, None])                    # [N, V, M, L]
+            pts, ok = foreground_points(self.foreground, self.coverage_points)
+            self._fg_points = torch.cat([pts, torch.ones_like(pts[..., :1])], -1)   # [V, M, 3] homogeneous
+            self._fg_point_valid = ok
+        H, W = self.edges.shape[-2:]
+        traps = guard_trapezoids(cone_trapezoids(state, self.cameras), H, W)   # [N, V, L, 4, 2]
+        a = traps
+        e = traps.roll(-1, dims=-2) - traps                                    # edge vectors
+        area = (a[..., 0] * e[..., 1] - a[..., 1] * e[..., 0]).sum(-1)         # 2 x signed area [N, V, L]
+        sign = torch.where(area < 0, -1.0, 1.0).to(traps.dtype)[..., None]
+        length = torch.linalg.vector_norm(e, dim=-1).clamp(min=1e-9)
+        nx = sign * e[..., 1] / length                                         # outward normals
+        ny = -sign * e[..., 0] / length
+        c = -(nx * a[..., 0] + ny * a[..., 1])
+        lines = torch.stack([nx, ny, c], -1)                                   # [N, V, L, 4, 3]
+        d = torch.einsum("nvlkc,vmc->nvlkm", lines, self._fg_points).amax(-2)  # [N, V, L, M]
         tau = max(self.render_tau, 1e-6)
-        log_miss = torch.nn.functional.logsigmoid(sdf / tau).sum(-1)        # log prod(1 - p)
-        uncovered = log_miss.exp()                                          # [N, V, M]
+        uncovered = torch.nn.functional.logsigmoid(d / tau).sum(2).exp()       # prod(1 - p) [N, V, M]
         w = self._fg_point_valid.to(uncovered.dtype)[None]
         return (uncovered * w).flatten(1).sum(1) / w.sum().clamp(min=1)
 
