@@ -10,8 +10,7 @@ from pathlib import Path
 import pytest
 import torch
 
-ROOT = Path(__file__).resolve().parents[1]
-SHARED_DATA = ROOT.parent / "shared" / "data"
+from shared_data import ROOT, SHARED_DATA, shared_path  # noqa: F401  (re-exported)
 
 
 def _cuda_param():
@@ -33,12 +32,6 @@ def dtype(request) -> torch.dtype:
     return request.param
 
 
-def shared_path(*parts: str) -> Path:
-    """Path into ../shared/data; skips the calling test with a clear reason where absent."""
-    path = SHARED_DATA.joinpath(*parts)
-    if not path.exists():
-        pytest.skip(f"third-party data not found at {path} (a fresh clone has no ../shared)")
-    return path
 
 
 @pytest.fixture

@@ -5,7 +5,7 @@ from types import SimpleNamespace
 import pytest
 import torch
 
-from conftest import shared_path
+from shared_data import shared_path
 from torchtrack.body.dofs import DOF_NAMES, default_limits
 from torchtrack.body.fit import (PRIOR_DOFS, PoseFit, estimate_stature, fit_body_shape, fit_pose,
                                  initial_poses, joint_lengths)

@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import torch
 import torch.nn.functional as F
-from conftest import shared_path
+from shared_data import shared_path
 from PIL import Image
 
 from torchtrack.cameras import Cameras, load_cameras

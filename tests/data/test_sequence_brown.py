@@ -8,7 +8,7 @@ import pytest
 import torch
 from PIL import Image
 
-from conftest import shared_path
+from shared_data import shared_path
 from torchtrack.body import BodyModel, BodyShape
 from torchtrack.cameras import load_cameras
 from torchtrack.data import FrameIndexError, SequenceError, load_sequence

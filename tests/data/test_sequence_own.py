@@ -6,7 +6,7 @@ import pytest
 import torch
 import yaml
 
-from conftest import shared_path
+from shared_data import shared_path
 from torchtrack.body import BodyShape
 from torchtrack.cameras import Cameras, load_cameras, save_cameras
 from torchtrack.data import FrameIndexError, SequenceError, SequenceWriter, load_sequence

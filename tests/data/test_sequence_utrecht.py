@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from conftest import shared_path
+from shared_data import shared_path
 from torchtrack.data import FrameIndexError, load_sequence
 from torchtrack.data.video import VideoReader
 

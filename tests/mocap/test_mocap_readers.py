@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from conftest import SHARED_DATA, shared_path
+from shared_data import SHARED_DATA, shared_path
 from torchtrack.data.mocap import load_motion, read_amp, read_bvh, read_deepmimic
 from torchtrack.data.mocap.amp import _Opaque, load_npy_object
 from torchtrack.data.mocap.bvh import bvh_positions, detect_units, parse_bvh, stature_estimate

@@ -12,7 +12,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from conftest import shared_path
+from shared_data import shared_path
 from observe_video import read_video_frames
 from torchtrack.observe.background import BackgroundModel, connected_components, filter_blobs
 

@@ -16,7 +16,7 @@ from torchtrack.render.sdf import convex_polygon_sdf
 
 @pytest.fixture(scope="module")
 def scene():
-    from conftest import shared_path
+    from shared_data import shared_path
     cams = load_cameras(shared_path("golden", "cal"))
     model = BodyModel(BodyShape.default()).to(torch.float64)
     poses = canonical_pose(BodyShape.default(), heading=torch.tensor([0.0, 1.0, 2.5]),

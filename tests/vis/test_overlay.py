@@ -6,7 +6,7 @@ import pytest
 import torch
 from PIL import Image
 
-from conftest import shared_path
+from shared_data import shared_path
 from torchtrack.body import BodyModel
 from torchtrack.data import Frame, load_sequence
 from torchtrack.vis import draw_overlay, image_grid, overlay, save_image_grid, save_overlay

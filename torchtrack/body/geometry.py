@@ -36,15 +36,18 @@ def _pair_constants(state: BodyState):
     a = [p[0] for p in TESTED_PAIRS]
     b = [p[1] for p in TESTED_PAIRS]
     off, rad, ok = sphere_chain(state.radii, state.lengths)
-    r2 = (rad[a][:, :, None] + rad[b][:, None, :]) ** 2                   # [3, S, S]
-    mask = ok[a][:, :, None] & ok[b][:, None, :]
-    return a, b, off[a], off[b], r2, mask
+    # the valid spheres of a cone are a prefix (k <= n): keep only the longest prefix of each side
+    sa, sb = int(ok[a].sum(1).max()), int(ok[b].sum(1).max())
+    r2 = (rad[a][:, :sa, None] + rad[b][:, None, :sb]) ** 2               # [3, Sa, Sb]
+    mask = ok[a][:, :sa, None] & ok[b][:, None, :sb]
+    return a, b, off[a][:, :sa], off[b][:, :sb], r2, mask
 
 
 def self_intersecting(state: BodyState, constants=None) -> torch.Tensor:
     """The framework's geometry test: spheres along the tested cone pairs overlap.
 
-    Two cones intersect when some pair of their spheres has (ra + rb)^2 > d^2.
+    Two cones intersect when some pair of their spheres has (ra + rb)^2 > d^2. Only the valid
+    spheres' prefix of each cone is tested (the invalid ones never count).
 
     Args:
         state: posed body with N poses.
@@ -55,9 +58,14 @@ def self_intersecting(state: BodyState, constants=None) -> torch.Tensor:
     a, b, off_a, off_b, r2, mask = _pair_constants(state) if constants is None else constants
     origin = state.cone_frames[..., :3, 3]                                # [N, 10, 3]
     axis = state.cone_frames[..., :3, 2]
-    ca = origin[:, a, None] + off_a[..., None] * axis[:, a, None]         # [N, 3, S, 3]
-    cb = origin[:, b, None] + off_b[..., None] * axis[:, b, None]
-    d2 = ((ca[:, :, :, None] - cb[:, :, None]) ** 2).sum(-1)              # [N, 3, S, S]
+    ca = origin[:, a, None] + off_a[..., None] * axis[:, a, None]         # [N, 3, Sa, 3]
+    cb = origin[:, b, None] + off_b[..., None] * axis[:, b, None]         # [N, 3, Sb, 3]
+    # squared distances per coordinate plane, summed x + y + z (as a sum over the last dim)
+    d = ca[:, :, :, None, 0] - cb[:, :, None, :, 0]                       # [N, 3, Sa, Sb]
+    d2 = d * d
+    for c in (1, 2):
+        d = ca[:, :, :, None, c] - cb[:, :, None, :, c]
+        d2 = d2 + d * d
     return ((r2 > d2) & mask).flatten(1).any(1)
 
 

@@ -1,8 +1,9 @@
 """The framework's edge + silhouette likelihood as a batched cost on particles."""
-from .cost import CostTerms, PoseCost, lookup_bilinear, lookup_nearest
+from . import native
+from .cost import BACKENDS, CostTerms, PoseCost, lookup_bilinear, lookup_nearest
 from .samples import SampleSet, edge_samples, sample_points, silhouette_samples
-from .trapezoids import cone_trapezoids, trapezoid_corners_world
+from .trapezoids import cone_trapezoids, guard_trapezoids, trapezoid_corners_world
 
-__all__ = ["CostTerms", "PoseCost", "SampleSet", "cone_trapezoids", "edge_samples",
+__all__ = ["BACKENDS", "CostTerms", "PoseCost", "SampleSet", "cone_trapezoids", "edge_samples", "guard_trapezoids",
            "lookup_bilinear", "lookup_nearest", "sample_points", "silhouette_samples",
            "trapezoid_corners_world"]

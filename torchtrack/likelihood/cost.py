@@ -11,6 +11,10 @@ outside the image are left out of both sums (not counted). With ``lookup="neares
 exact) the rounding cuts the gradient with respect to the pose; ``lookup="bilinear"`` is the
 smooth mode (bilinear interpolation of the maps at the sample points), differentiable
 everywhere except where a sample crosses the image border.
+
+Stages of a call: the geometry (forward kinematics, trapezoids, projection, geometry test; torch,
+optionally compiled into one graph) and the sums (a C++ kernel on CPU, fused torch tensors
+elsewhere); see :class:`PoseCost` for ``backend`` and ``compile``.
 """
 from __future__ import annotations
 
@@ -24,9 +28,9 @@ from torchtrack.body.geometry import pair_constants, self_intersecting
 from torchtrack.body.model import BodyModel, BodyState, check_pose
 from torchtrack.cameras import Cameras
 
-from . import fused
+from . import fused, native
 from .samples import SampleSet, sample_points
-from .trapezoids import cone_trapezoids, guard_trapezoids
+from .trapezoids import cone_trapezoids, guard_trapezoids, outline_constants, project_trapezoids
 
 
 @dataclass(frozen=True)
@@ -133,6 +137,10 @@ def foreground_points(foreground: torch.Tensor, count: int, threshold: float = 0
     return uv, (n > 0)[:, None].expand(V, count)
 
 
+#: Backends of the exact sums (``lookup="nearest"``), see :class:`PoseCost`.
+BACKENDS = ("auto", "cpp", "torch")
+
+
 class PoseCost(nn.Module):
     """The framework's likelihood as a cost on particles: ``cost(particles [N, 31]) -> [N]``.
 
@@ -156,6 +164,27 @@ class PoseCost(nn.Module):
         limit_weight: weight of the optional joint-limit penalty (off at 0): the squared
             excess beyond ``limits`` (lower [31], upper [31]; default the model's anatomical
             limits), in radians (mm / 1000 for the translation).
+        compile: ``torch.compile`` the pose-dependent geometry (forward kinematics, trapezoids
+            and projection, guard, segment counts, geometry test) as one graph
+            (``dynamic=False``: one compile per batch size N, about 20-40 s each on 2 CPU
+            cores), and with the torch backend on an accelerator also the dense sums
+            (``dynamic=True``; on CPU those compiled sums measured 2-3x slower than eager). Worth
+            it for long runs at a fixed N: on 2 cores it roughly halves the per-call time at
+            N = 10 and cuts it by about a third at N = 1000 (``scripts/bench_likelihood.py``).
+            Off by default (compile time; tests).
+        backend: how the exact sums (``lookup="nearest"``) are computed:
+
+            - ``"cpp"``: the C++ CPU kernel of :mod:`.native` (guard, segment counts, lookups
+              and sums in one pass per trapezoid over its own samples, OpenMP over particles
+              with ``torch.get_num_threads()`` threads; built once with the system's ``g++``
+              in about a second and cached); identical samples and counts, float64 sums.
+              About 15-25x faster than the torch sums. Raises if it cannot be used;
+            - ``"torch"``: the fused dense slot grids of :mod:`.fused` (any device);
+            - ``"auto"`` (default): ``"cpp"`` on CPU where the kernel builds, ``"torch"``
+              otherwise (CUDA, or no compiler: then with one warning).
+
+            Gradients do not flow through either (the rounding cuts them); the bilinear mode
+            always uses torch.
     """
 
     def __init__(self, model: BodyModel, cameras: Cameras, observation, *, edge_step: float = 5.0,
@@ -163,10 +192,12 @@ class PoseCost(nn.Module):
                  reject_invalid: bool = True, invalid_penalty: float = 10.0,
                  bidirectional_weight: float = 0.0, coverage_points: int = 256,
                  render_tau: float = 2.0, limit_weight: float = 0.0, limits=None,
-                 compile: bool = False):
+                 compile: bool = False, backend: str = "auto"):
         super().__init__()
         if lookup not in ("nearest", "bilinear"):
             raise ValueError(f"PoseCost: lookup must be 'nearest' or 'bilinear', got {lookup!r}")
+        if backend not in BACKENDS:
+            raise ValueError(f"PoseCost: backend must be one of {BACKENDS}, got {backend!r}")
         if not isinstance(cameras, Cameras):
             raise TypeError(f"PoseCost: expected Cameras, got {type(cameras).__name__}")
         edges, fg = _check_maps(observation, cameras)
@@ -187,15 +218,30 @@ class PoseCost(nn.Module):
         self.register_buffer("limit_lower", lo, persistent=False)
         self.register_buffer("limit_upper", hi, persistent=False)
         self._fg_points = self._fg_point_valid = None
-        self._pairs = None
+        rest = model(torch.zeros(1, 31, dtype=dtype, device=device))
+        self._pairs = pair_constants(rest)
+        self._outline = outline_constants(rest)
+        self._eyes = self.cameras.centres
         self._edge_maps = fused.error_maps((1.0 - self.edges) ** 2)
         self._sil_maps = fused.error_maps(1.0 - self.foreground)
+        self._edge_err = ((1.0 - self.edges) ** 2).contiguous()
+        self._sil_err = (1.0 - self.foreground).contiguous()
+        if backend == "cpp" and (device.type != "cpu" or not native.available()):
+            raise RuntimeError("PoseCost: backend='cpp' needs a CPU model and a working C++ compiler "
+                               "(use backend='auto' to fall back to the torch path)")
+        if backend == "auto":
+            backend = "cpp" if device.type == "cpu" and native.available() else "torch"
+        self.backend = backend
         self.compiled = compile
+        self._geometry = self._geometry_tensors
+        self._edge_core, self._sil_core = fused.edge_core, fused.silhouette_core
         if compile:
-            self._edge_core = torch.compile(fused.edge_core, dynamic=True)
-            self._sil_core = torch.compile(fused.silhouette_core, dynamic=True)
-        else:
-            self._edge_core, self._sil_core = fused.edge_core, fused.silhouette_core
+            self._geometry = torch.compile(self._geometry_tensors, dynamic=False)
+            # the dense sums only off the CPU: there their compiled dynamic-shape kernels
+            # measured 2-3x slower than eager
+            if backend == "torch" and device.type != "cpu":
+                self._edge_core = torch.compile(fused.edge_core, dynamic=True)
+                self._sil_core = torch.compile(fused.silhouette_core, dynamic=True)
 
     # --------------------------------------------------------------- stages
     def samples(self, state: BodyState) -> SampleSet:
@@ -204,53 +250,84 @@ class PoseCost(nn.Module):
         traps = guard_trapezoids(cone_trapezoids(state, self.cameras), H, W)
         return sample_points(traps, self.edge_step, self.silhouette_step, self.min_segments)
 
+    def _geometry_tensors(self, particles: torch.Tensor):
+        """The pose-dependent geometry in one graph (what ``compile=True`` compiles).
+
+        Args:
+            particles: [N, 31] checked, in the model's dtype.
+        Returns:
+            (traps [N, V, L, 4, 2] guarded, edge_n [N, V, L, 2], rows [N, V, L],
+            cols [N, V, L] segment counts, invalid [N] bool or None); with the C++ backend
+            the traps are unguarded and the counts None (the kernel does both).
+        """
+        state = self.model(particles)
+        invalid = self_intersecting(state, self._pairs) if self.reject_invalid else None
+        cams = self.cameras
+        traps = project_trapezoids(state, self._eyes, cams.R, cams.t, cams.K, cams.dist, self._outline)
+        if self.backend == "cpp" and self.lookup == "nearest":   # the kernel guards and counts
+            return traps, None, None, None, invalid
+        H, W = self.edges.shape[-2:]
+        traps = guard_trapezoids(traps, H, W)
+        edge_n = fused.edge_counts(traps, self.edge_step, self.min_segments)
+        rows, cols = fused.silhouette_counts(traps, self.silhouette_step, self.min_segments)
+        return traps, edge_n, rows, cols, invalid
+
     def terms(self, particles: torch.Tensor) -> CostTerms:
         """All cost terms of ``particles`` [N, 31] (framework order)."""
         particles = check_pose(particles)
-        state = self.model(particles.to(self.edges.dtype))
+        x = particles.to(self.edges.dtype)
+        traps, edge_n, rows, cols, invalid = self._geometry(x)
         if self.lookup == "nearest":
-            edge, n_edge, sil, n_sil = self._nearest_terms(state)
+            edge, n_edge, sil, n_sil = self._nearest_terms(traps, edge_n, rows, cols)
         else:
-            s = self.samples(state)
+            s = sample_points(traps, self.edge_step, self.silhouette_step, self.min_segments)
             e, e_in = lookup_bilinear(self.edges, s.edge_uv, s.edge_valid)
             f, f_in = lookup_bilinear(self.foreground, s.sil_uv, s.sil_valid)
             edge, n_edge = _pooled_mean((1.0 - e) ** 2, e_in)
             sil, n_sil = _pooled_mean(1.0 - f, f_in)
         total = edge + sil
-        if self.reject_invalid:
-            if self._pairs is None:
-                self._pairs = pair_constants(state)
-            valid = ~self_intersecting(state, self._pairs)
-            total = total + self.invalid_penalty * (~valid).to(total.dtype)
+        if invalid is not None:
+            valid = ~invalid
+            total = total + self.invalid_penalty * invalid.to(total.dtype)
         else:
             valid = torch.ones_like(edge, dtype=torch.bool)
         bidir = None
         if self.bidirectional_weight > 0:
-            bidir = self._bidirectional(state)
+            if edge_n is None:                                   # unguarded (C++ backend)
+                traps = guard_trapezoids(traps, *self.edges.shape[-2:])
+            bidir = self._bidirectional(traps)
             total = total + self.bidirectional_weight * bidir
         limit = None
         if self.limit_weight > 0:
             scale = torch.ones_like(self.limit_lower)
             scale[3:6] = 1e-3
-            excess = (torch.relu(self.limit_lower - particles) + torch.relu(particles - self.limit_upper)) * scale
+            excess = (torch.relu(self.limit_lower - x) + torch.relu(x - self.limit_upper)) * scale
             limit = (excess ** 2).sum(1)
             total = total + self.limit_weight * limit
         return CostTerms(edge, sil, valid, n_edge, n_sil, bidir, limit, total)
 
-    def _nearest_terms(self, state: BodyState):
-        """Exact-framework means and counts through the fused sums of :mod:`.fused`."""
-        H, W = self.edges.shape[-2:]
-        traps = guard_trapezoids(cone_trapezoids(state, self.cameras), H, W)
-        e_sum, e_n = fused.edge_sums(traps, self._edge_maps, self.edge_step, self.min_segments,
-                                     core=self._edge_core).unbind(-1)
-        s_sum, s_n = fused.silhouette_sums(traps, self._sil_maps, self.silhouette_step, self.min_segments,
-                                           core=self._sil_core).unbind(-1)
+    def _nearest_terms(self, traps, edge_n, rows, cols):
+        """Exact-framework means and counts: the C++ kernel (:mod:`.native`) or the fused
+        torch sums (:mod:`.fused`)."""
+        if self.backend == "cpp":
+            out = native.native_terms(traps, self._edge_err, self._sil_err, edge_step=self.edge_step,
+                                      silhouette_step=self.silhouette_step, min_segments=self.min_segments)
+            return out[:, 0], out[:, 3].long(), out[:, 1], out[:, 5].long()
+        start, delta, n = fused.edge_inputs(traps, edge_n)
+        # the slot grids' sizes: one host sync for the three largest counts
+        K, I, Ks = (int(v) for v in torch.stack([n.max(), rows.max(), cols.max()]).tolist())
+        k = torch.arange(K + 1, device=traps.device)
+        e_sum, e_n = self._edge_core(start, delta, n, k, self._edge_maps).unbind(-1)
+        i = torch.arange(I + 1, device=traps.device)
+        k = torch.arange(Ks, device=traps.device)
+        s_sum, s_n = self._sil_core(*fused.silhouette_inputs(traps), rows, cols, i, k,
+                                    self._sil_maps).unbind(-1)
         one = torch.ones_like(e_sum)
         edge = torch.where(e_n > 0, e_sum / e_n.clamp(min=1), one)
         sil = torch.where(s_n > 0, s_sum / s_n.clamp(min=1), one)
         return edge, e_n.long(), sil, s_n.long()
 
-    def _bidirectional(self, state: BodyState) -> torch.Tensor:
+    def _bidirectional(self, traps: torch.Tensor) -> torch.Tensor:
         """[N] share of the image foreground that the model does not cover.
 
         The soft rasteriser's rule (sigmoid(-d / tau) per projected cone, combined as
@@ -264,9 +341,7 @@ class PoseCost(nn.Module):
             pts, ok = foreground_points(self.foreground, self.coverage_points)
             self._fg_points = torch.cat([pts, torch.ones_like(pts[..., :1])], -1)   # [V, M, 3] homogeneous
             self._fg_point_valid = ok
-        H, W = self.edges.shape[-2:]
-        traps = guard_trapezoids(cone_trapezoids(state, self.cameras), H, W)   # [N, V, L, 4, 2]
-        a = traps
+        a = traps                                                              # [N, V, L, 4, 2]
         e = traps.roll(-1, dims=-2) - traps                                    # edge vectors
         area = (a[..., 0] * e[..., 1] - a[..., 1] * e[..., 0]).sum(-1)         # 2 x signed area [N, V, L]
         sign = torch.where(area < 0, -1.0, 1.0).to(traps.dtype)[..., None]

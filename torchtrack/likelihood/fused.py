@@ -115,12 +115,39 @@ def silhouette_core(p0, d1, p3, d2, n1, n2, i, k, maps: ErrorMaps):
     return _read(maps, u.reshape(N, V, -1), v.reshape(N, V, -1), use.reshape(N, V, -1))
 
 
-def edge_sums(traps, maps: ErrorMaps, step: float = 5.0, min_segments: int = 4, core=edge_core):
-    """[N, V, L, 4, 2] trapezoids -> [N, 2] (edge error sum, count)."""
+def edge_counts(traps: torch.Tensor, step: float = 5.0, min_segments: int = 4) -> torch.Tensor:
+    """[N, V, L, 4, 2] trapezoids -> [N, V, L, 2] segments of the sides p0 -> p1 and p2 -> p3."""
+    delta = traps[..., (1, 3), :] - traps[..., (0, 2), :]
+    return segment_counts(torch.linalg.vector_norm(delta, dim=-1), step, min_segments)
+
+
+def silhouette_counts(traps: torch.Tensor, step: float = 10.0, min_segments: int = 4):
+    """[N, V, L, 4, 2] trapezoids -> (rows n1 [N, V, L], columns n2 [N, V, L]) of the grid."""
+    p0, p1, p2, p3 = traps.unbind(-2)
+    m = 0.5 * (p0 + p1) - 0.5 * (p3 + p2)
+    n1 = segment_counts(torch.linalg.vector_norm(p1 - p0, dim=-1), step, min_segments)
+    n2 = segment_counts(torch.linalg.vector_norm(m, dim=-1), step, min_segments)
+    return n1, n2
+
+
+def edge_inputs(traps: torch.Tensor, counts: torch.Tensor):
+    """The arguments (start, delta, n) of :func:`edge_core` from trapezoids and their
+    :func:`edge_counts` [N, V, L, 2]."""
     N, V, L = traps.shape[:3]
     start = traps[..., (0, 2), :].reshape(N, V, L * 2, 2)             # p0, p2
     delta = traps[..., (1, 3), :].reshape(N, V, L * 2, 2) - start     # p1 - p0, p3 - p2
-    n = segment_counts(torch.linalg.vector_norm(delta, dim=-1), step, min_segments)
+    return start, delta, counts.reshape(N, V, L * 2)
+
+
+def silhouette_inputs(traps: torch.Tensor):
+    """The corner arguments (p0, p1 - p0, p3, p2 - p3) of :func:`silhouette_core`."""
+    p0, p1, p2, p3 = traps.unbind(-2)
+    return p0, p1 - p0, p3, p2 - p3
+
+
+def edge_sums(traps, maps: ErrorMaps, step: float = 5.0, min_segments: int = 4, core=edge_core):
+    """[N, V, L, 4, 2] trapezoids -> [N, 2] (edge error sum, count)."""
+    start, delta, n = edge_inputs(traps, edge_counts(traps, step, min_segments))
     k = torch.arange(int(n.max()) + 1, device=traps.device)
     return core(start, delta, n, k, maps)
 
@@ -128,10 +155,7 @@ def edge_sums(traps, maps: ErrorMaps, step: float = 5.0, min_segments: int = 4, 
 def silhouette_sums(traps, maps: ErrorMaps, step: float = 10.0, min_segments: int = 4,
                     core=silhouette_core):
     """[N, V, L, 4, 2] trapezoids -> [N, 2] (silhouette error sum, count)."""
-    p0, p1, p2, p3 = traps.unbind(-2)
-    m = 0.5 * (p0 + p1) - 0.5 * (p3 + p2)
-    n1 = segment_counts(torch.linalg.vector_norm(p1 - p0, dim=-1), step, min_segments)
-    n2 = segment_counts(torch.linalg.vector_norm(m, dim=-1), step, min_segments)
+    n1, n2 = silhouette_counts(traps, step, min_segments)
     i = torch.arange(int(n1.max()) + 1, device=traps.device)
     k = torch.arange(int(n2.max()), device=traps.device)
-    return core(p0, p1 - p0, p3, p2 - p3, n1, n2, i, k, maps)
+    return core(*silhouette_inputs(traps), n1, n2, i, k, maps)

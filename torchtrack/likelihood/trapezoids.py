@@ -13,14 +13,25 @@ import torch
 
 from torchtrack.body.model import BodyState
 from torchtrack.cameras import Cameras
+from torchtrack.cameras.projection import project_points, world_to_camera
 
 
-def trapezoid_corners_world(state: BodyState, eyes: torch.Tensor) -> torch.Tensor:
+def outline_constants(state: BodyState) -> tuple[torch.Tensor, torch.Tensor]:
+    """Pose-independent constants of the outlines: (coef [L, 4] signed radii of p0..p3,
+    height [L, 4] their heights along the cone axis)."""
+    b, t, L = state.radii[:, 0], state.radii[:, 1], state.lengths
+    coef = torch.stack([-b, -t, t, b], -1)
+    height = torch.stack([torch.zeros_like(L), L, L, torch.zeros_like(L)], -1)
+    return coef, height
+
+
+def trapezoid_corners_world(state: BodyState, eyes: torch.Tensor, constants=None) -> torch.Tensor:
     """3D outline corners of every cone as seen from each camera centre.
 
     Args:
         state: posed body, N poses.
         eyes: [V, 3] camera centres in world mm.
+        constants: :func:`outline_constants` of the shape, to skip recomputing them.
     Returns:
         [V, N, L, 4, 3] corners p0..p3 in world mm (L = 10 cones).
     """
@@ -33,26 +44,33 @@ def trapezoid_corners_world(state: BodyState, eyes: torch.Tensor) -> torch.Tenso
     # r = (0, 0, L/2) - e and d = (-r_y, r_x) / |r_xy| = (e_y, -e_x) / |e_xy|
     d = torch.stack([e[..., 1], -e[..., 0]], -1) / torch.linalg.vector_norm(e, dim=-1, keepdim=True)
     D = (Axy * d[..., None, :]).sum(-1)                               # [V, N, L, 3] world direction of d
-    b, t, L = state.radii[:, 0], state.radii[:, 1], state.lengths
-    coef = torch.stack([-b, -t, t, b], -1)                            # [L, 4] signed radii of p0..p3
-    height = torch.stack([torch.zeros_like(L), L, L, torch.zeros_like(L)], -1)   # [L, 4]
+    coef, height = outline_constants(state) if constants is None else constants   # [L, 4] each
     axis = A[..., 2]                                                  # [N, L, 3]
     return (origin[:, :, None] + height[..., None] * axis[:, :, None]
             + coef[..., None] * D[..., None, :])
 
 
-def cone_trapezoids(state: BodyState, cameras: Cameras) -> torch.Tensor:
+def cone_trapezoids(state: BodyState, cameras: Cameras, constants=None) -> torch.Tensor:
     """Image trapezoids of every cone in every view.
 
     Args:
         state: posed body, N poses.
         cameras: V cameras (same device and dtype).
+        constants: :func:`outline_constants` of the shape (optional).
     Returns:
         [N, V, L, 4, 2] corners (u, v) in distorted pixels, ordered p0, p1, p2, p3.
     """
-    corners = trapezoid_corners_world(state, cameras.centres)         # [V, N, L, 4, 3]
+    return project_trapezoids(state, cameras.centres, cameras.R, cameras.t, cameras.K, cameras.dist,
+                              constants)
+
+
+def project_trapezoids(state: BodyState, eyes, R, t, K, dist, constants=None) -> torch.Tensor:
+    """:func:`cone_trapezoids` from the cameras' tensors (eyes [V, 3], R [V, 3, 3], t [V, 3],
+    K [V, 3, 3], dist [V, 5]): the pure projection :func:`~torchtrack.cameras.projection.project_points`
+    without the visibility tests of ``Cameras.project``. Returns [N, V, L, 4, 2]."""
+    corners = trapezoid_corners_world(state, eyes, constants)         # [V, N, L, 4, 3]
     V, N, L = corners.shape[:3]
-    uv = cameras.project(corners.reshape(V, N, L * 4, 3)).uv          # [V, N, L*4, 2]
+    uv = project_points(world_to_camera(corners.reshape(V, N, L * 4, 3), R, t), K, dist)
     return uv.reshape(V, N, L, 4, 2).transpose(0, 1)
 
 

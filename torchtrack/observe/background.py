@@ -231,7 +231,8 @@ def update_mixture(state: MixtureState, images: torch.Tensor, params: MixturePar
     return MixtureState(new_w, means, variances, state.frames_seen + 1)
 
 
-def classify_foreground(state: MixtureState, images: torch.Tensor, params: MixtureParams) -> torch.Tensor:
+def classify_foreground(state: MixtureState, images: torch.Tensor, params: MixtureParams,
+                        with_shadows: bool = False):
     """Raw per-pixel foreground test, before any clean-up.
 
     Args:
@@ -239,8 +240,11 @@ def classify_foreground(state: MixtureState, images: torch.Tensor, params: Mixtu
         images: [V, C, H, W] float in [0, 1].
         params: the model's parameters (background_ratio, match_threshold, shadows).
 
+        with_shadows: also return the test without shadow suppression (one pass for both).
+
     Returns:
-        [V, 1, H, W] bool, True where no background component explains the pixel.
+        [V, 1, H, W] bool, True where no background component explains the pixel (and, with
+        ``with_shadows``, the same without the shadow test).
     """
     weights, variances = state.weights, state.variances
     _, d2 = _sq_distance(state, images)
@@ -261,11 +265,43 @@ def classify_foreground(state: MixtureState, images: torch.Tensor, params: Mixtu
             & (ratio <= 1.0)
             & (distortion < thr2 * ratio.square() * variances)
         )
+        plain = background
         background = background | shadow.amax(dim=1)
+        if with_shadows:
+            return ~background, ~plain
+    if with_shadows:
+        return ~background, ~background
     return ~background
 
 
 def connected_components(mask: torch.Tensor, max_iterations: int = 10_000) -> torch.Tensor:
+    """8-connected components of binary masks [V, 1, H, W] -> int64 labels (-1 on background).
+
+    Uses ``scipy.ndimage.label`` on the host (a few milliseconds per view) and relabels to this
+    module's convention (each blob's label is its smallest flat pixel index); the pure-torch
+    union-find :func:`connected_components_torch` gives identical labels on the device.
+    """
+    if mask.dim() != 4 or mask.shape[1] != 1:
+        raise ValueError(f"expected mask [V, 1, H, W], got {list(mask.shape)}")
+    try:
+        from scipy import ndimage
+    except ImportError:                                   # pragma: no cover - scipy is a dependency
+        return connected_components_torch(mask, max_iterations)
+    import numpy as np
+    fg = mask.bool().cpu().numpy()[:, 0]
+    v, h, w = fg.shape
+    out = np.full((v, h * w), -1, dtype=np.int64)
+    for i in range(v):                                    # per view: scipy labels one image at a time
+        lab, n = ndimage.label(fg[i], structure=np.ones((3, 3), dtype=bool))
+        flat = lab.reshape(-1)
+        if n:
+            first = np.full(n + 1, h * w, dtype=np.int64)
+            np.minimum.at(first, flat, np.arange(h * w))
+            out[i] = np.where(flat > 0, first[flat], -1)
+    return torch.from_numpy(out).view(v, 1, h, w).to(mask.device)
+
+
+def connected_components_torch(mask: torch.Tensor, max_iterations: int = 10_000) -> torch.Tensor:
     """8-connected components of binary masks, batched over views, on the masks' device.
 
     Union-find in parallel: every foreground pixel holds a parent label (a flat pixel index of
@@ -340,7 +376,68 @@ def filter_blobs(mask: torch.Tensor, min_area: int = 0, keep_largest: int | None
     return keep.gather(1, slot).view(v, 1, h, w)
 
 
-def fill_holes(mask: torch.Tensor) -> torch.Tensor:
+def dilate(x: torch.Tensor, size: int) -> torch.Tensor:
+    """Binary/grey dilation with a square ``size`` x ``size`` element (max-pooling), [V, 1, H, W]."""
+    if size <= 1:
+        return x
+    pad = size // 2
+    y = torch.nn.functional.max_pool2d(torch.nn.functional.pad(x, (pad, size - 1 - pad, pad, size - 1 - pad),
+                                                               mode="replicate"), size, stride=1)
+    return y
+
+
+def erode(x: torch.Tensor, size: int) -> torch.Tensor:
+    """Erosion with a square element (min-pooling), [V, 1, H, W]."""
+    return -dilate(-x, size)
+
+
+def _coarse(mask: torch.Tensor, factor: int) -> torch.Tensor:
+    """[V, 1, H, W] bool -> [V, 1, h, w] bool, a cell is set when any of its pixels is."""
+    if factor <= 1:
+        return mask
+    return torch.nn.functional.max_pool2d(mask.float(), factor, stride=factor, ceil_mode=True) > 0.5
+
+
+def _fine(coarse: torch.Tensor, factor: int, size: tuple[int, int]) -> torch.Tensor:
+    if factor <= 1:
+        return coarse
+    up = coarse.repeat_interleave(factor, -2).repeat_interleave(factor, -1)
+    return up[..., : size[0], : size[1]]
+
+
+def keep_largest_blob(mask: torch.Tensor, count: int = 1, factor: int = 4) -> torch.Tensor:
+    """Keep the ``count`` largest 8-connected blobs per view, labelled on a grid ``factor`` times
+    coarser (a coarse cell is set when any of its pixels is; thin limbs stay connected), then
+    cut back to the full-resolution mask.
+
+    Args:
+        mask: [V, 1, H, W] bool.
+    Returns:
+        [V, 1, H, W] bool.
+    """
+    keep = filter_blobs(_coarse(mask, factor), 0, count)
+    return mask & _fine(keep, factor, mask.shape[-2:])
+
+
+def fill_holes(mask: torch.Tensor, factor: int = 1) -> torch.Tensor:
+    """Fill the holes of binary masks: background regions that do not touch the image border.
+
+    With ``factor`` > 1 the holes are found on a grid that many times coarser (background cells
+    are those with no foreground pixel), which misses holes narrower than a cell.
+
+    Args:
+        mask: [V, 1, H, W] bool.
+    Returns:
+        [V, 1, H, W] bool.
+    """
+    if factor > 1:
+        coarse_fg = ~_coarse(~mask.bool(), factor)          # a cell is foreground when all of it is
+        hole = fill_holes(coarse_fg) & ~coarse_fg
+        return mask.bool() | _fine(hole, factor, mask.shape[-2:])
+    return _fill_holes_exact(mask)
+
+
+def _fill_holes_exact(mask: torch.Tensor) -> torch.Tensor:
     """Fill the holes of binary masks: background regions that do not touch the image border.
 
     Args:
@@ -363,7 +460,7 @@ def fill_holes(mask: torch.Tensor) -> torch.Tensor:
 
 def clean_mask(
     mask: torch.Tensor, kernel_size: int = 3, min_area: int = 0, keep_largest: int | None = None,
-    close_kernel: int | None = None, holes: bool = False,
+    close_kernel: int | None = None, holes: bool = False, coarse_factor: int = 4,
 ) -> torch.Tensor:
     """Morphological opening then closing (square kernels), :func:`filter_blobs`, hole filling.
 
@@ -374,21 +471,27 @@ def clean_mask(
         keep_largest: see :func:`filter_blobs`.
         close_kernel: side of the closing's element (None: ``kernel_size``; 0 or 1: none).
         holes: fill holes (background regions not touching the border) after the blob filter.
+        coarse_factor: blob labelling (``keep_largest``) and hole filling run on a grid this many
+            times coarser (1: full resolution; see :func:`keep_largest_blob`, :func:`fill_holes`).
 
     Returns:
         [V, 1, H, W] bool.
     """
     out = mask.bool()
     close_kernel = kernel_size if close_kernel is None else close_kernel
-    dtype = torch.float32 if not mask.is_floating_point() else mask.dtype
-    x = out.to(dtype)
-    # The unfold engine is several times faster than kornia's 'auto' choice on the CPU.
+    x = out.float()
+    # Square flat elements: opening and closing as min/max pooling (equal to kornia.morphology
+    # with a square kernel, and far faster on the CPU).
     if kernel_size > 1:
-        x = KM.opening(x, torch.ones(kernel_size, kernel_size, device=mask.device, dtype=dtype), engine="unfold")
+        x = dilate(erode(x, kernel_size), kernel_size)
     if close_kernel > 1:
-        x = KM.closing(x, torch.ones(close_kernel, close_kernel, device=mask.device, dtype=dtype), engine="unfold")
-    out = filter_blobs(x > 0.5, min_area, keep_largest)
-    return fill_holes(out) if holes else out
+        x = erode(dilate(x, close_kernel), close_kernel)
+    out = x > 0.5
+    if min_area > 0:
+        out = filter_blobs(out, min_area, None)
+    if keep_largest is not None:
+        out = keep_largest_blob(out, keep_largest, factor=coarse_factor)
+    return fill_holes(out, factor=coarse_factor) if holes else out
 
 
 def _iter_frames(frames) -> Iterable[torch.Tensor]:
@@ -537,15 +640,18 @@ class BackgroundModel:
         Returns:
             [V, 1, H, W] in {0, shadow_value, 1}, in the images' dtype and device.
         """
-        raw = self.foreground_raw(images)
+        _check_images(images)
+        if self.state is None:
+            raise RuntimeError("the background model has learnt nothing yet: call fit() or update() first")
+        _check_state(self.state, images)
+        raw, raw_all = classify_foreground(self.state, images.to(self.state.means.dtype), self.params,
+                                           with_shadows=True)
         mask = clean_mask(raw, self.morph_kernel, self.min_blob_area, self.keep_largest,
                           close_kernel=self.close_kernel, holes=self.fill_holes).to(images.dtype)
         if self.params.shadows and self.shadow_value > 0:
-            plain = dataclasses.replace(self.params, shadows=False)
-            raw_all = classify_foreground(self.state, images.to(self.state.means.dtype), plain)
-            loose = clean_mask(raw_all, self.morph_kernel, self.min_blob_area, self.keep_largest,
-                               close_kernel=self.close_kernel, holes=self.fill_holes).to(images.dtype)
-            mask = torch.maximum(mask, self.shadow_value * loose)
+            loose = clean_mask(raw_all, self.morph_kernel, 0, None, close_kernel=self.close_kernel)
+            near = dilate(mask, 15) > 0.5                    # only around the kept blob(s)
+            mask = torch.maximum(mask, self.shadow_value * (loose & near).to(images.dtype))
         return mask
 
     def to(self, device=None, dtype=None) -> "BackgroundModel":

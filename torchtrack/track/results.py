@@ -81,14 +81,30 @@ class RunWriter:
         cfg_path.write_text(text)
 
     def start_state(self):
-        """``(previous_pose, optimiser_state)`` to continue from, or None for a fresh run."""
-        if not self.previous or not self.checkpoint_path.exists():
+        """``(previous_pose, optimiser_state)`` to continue from, or None for a fresh run.
+
+        Frames written after the last checkpoint (an interruption between a frame's line and
+        its checkpoint) are dropped from ``previous`` and frames.jsonl, to be tracked again:
+        call this before reading ``previous``.
+        """
+        ck = torch.load(self.checkpoint_path, weights_only=False) if self.checkpoint_path.exists() else None
+        written = [r.index for r in self.previous]
+        if ck is not None and ck["index"] in written[:-1]:
+            # interrupted between a frame's line and its checkpoint: redo the frames after it
+            self._keep(written.index(ck["index"]) + 1)
+        elif ck is None and self.previous:
+            self._keep(0)                       # a line but no checkpoint yet: start afresh
+        if not self.previous:
             return None
-        ck = torch.load(self.checkpoint_path, weights_only=False)
         if ck["index"] != self.previous[-1].index:
             raise ValueError(f"--resume: checkpoint of frame {ck['index']} does not match the last "
                              f"written frame {self.previous[-1].index} in {self.frames_path}")
         return ck["pose"], ck["state"]
+
+    def _keep(self, count: int) -> None:
+        """Keep the first ``count`` written frames (in memory and in frames.jsonl)."""
+        self.previous = self.previous[:count]
+        self.frames_path.write_text("".join(json.dumps(_result_to_json(r)) + "\n" for r in self.previous))
 
     def write(self, result: FrameResult, carry) -> None:
         """Append one frame (and the state needed to resume after it)."""

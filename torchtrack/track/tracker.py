@@ -321,7 +321,8 @@ class Tracker:
                              time.perf_counter() - t0, evaluations, lost)
         return result, state
 
-    def track(self, sequence, frames=None, *, writer=None, start_state=None, progress: bool = False):
+    def track(self, sequence, frames=None, *, writer=None, start_state=None, progress: bool = False,
+              perturb=None):
         """Track ``sequence`` (a :class:`~torchtrack.data.Sequence`), frame by frame.
 
         Args:
@@ -331,6 +332,9 @@ class Tracker:
                 as it is found (and the optimiser state, for ``--resume``).
             start_state: ``(previous_pose [31] or None, optimiser state or None)`` to resume from.
             progress: show a progress bar with the running error (or cost).
+            perturb: optional ``perturb(t, pose [31]) -> pose [31]`` applied to frame t's estimate
+                before the next frame starts from it (recovery experiments); the reported result of
+                frame t is the unperturbed estimate.
         Returns:
             list of :class:`FrameResult`.
         """
@@ -351,7 +355,7 @@ class Tracker:
                 result = replace(result, error_mm=err)
                 errors.append(err)
             if not math.isnan(result.cost):
-                previous_pose = result.pose
+                previous_pose = result.pose if perturb is None else perturb(t, result.pose)
             results.append(result)
             if writer is not None:
                 writer.write(result, (previous_pose, state))

@@ -1,0 +1,71 @@
+"""A tiny end-to-end sweep: every table, figure and experiment; caching and resume."""
+from __future__ import annotations
+
+import io
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from torchtrack.experiments.execute import execute_all, run_status
+from torchtrack.experiments.paper import run_paper
+from torchtrack.experiments.specs import plan_runs
+
+
+@pytest.fixture(scope="module")
+def swept(tiny_config, tiny_data):
+    results = run_paper(tiny_config, torch.device("cpu"), threads=2, progress=False)
+    return tiny_config, tiny_data, results
+
+
+def test_fallback_to_builtin_motion_is_reported(tiny_data):
+    assert list(tiny_data.sequences) == ["walk"]
+    assert any("built-in procedural" in n for n in tiny_data.notes)
+    assert tiny_data.oracle["walk"].shape == (tiny_data.lengths["walk"],)
+
+
+def test_sweep_writes_every_table_and_figure(swept):
+    pc, data, results = swept
+    out = Path(pc.out)
+    md = (out / "report.md").read_text()
+    for title in ("Table 3", "Table 4", "Table 5", "Recovery", "figure3_walk_60hz.png", "built-in procedural"):
+        assert title in md
+    assert "data:image/png;base64," in (out / "report.html").read_text()
+    saved = json.loads((out / "results.json").read_text())
+    assert {r["algo"] for r in saved["table4"]} == {"pf", "apf", "hpso"}
+    assert all(r["mean"] is not None and r["mean"] > r["oracle_mm"] for r in saved["table4"])
+    evals = {r["algo"]: r["evaluations_per_frame"] for r in saved["table3"]}
+    assert evals == {"pf": 72.0, "apf": 70.0, "hpso": 120.0}
+    assert len(saved["recovery"]) == 3 and all(abs(r["displacement_mm"] - 200.0) < 10 for r in saved["recovery"])
+    assert (out / "figures" / "figure3_walk_60hz.png").stat().st_size > 1000
+
+
+def test_second_invocation_does_no_work_and_resumes_a_partial_run(swept):
+    pc, data, _ = swept
+    specs = plan_runs(pc, data.sequences, data.fps, data.lengths)
+    assert all(run_status(s) == "done" for s in specs)
+    log = io.StringIO()
+    execute_all(specs, torch.device("cpu"), log=log)
+    assert "0 to do" in log.getvalue()
+    victim = next(s for s in specs if s.kind == "track" and s.algo == "pf")
+    frames_before = (victim.out / "frames.jsonl").read_text().splitlines()
+    (victim.out / "metrics.json").unlink()        # interrupted after its last frame
+    assert run_status(victim) == "partial"
+    log = io.StringIO()
+    summaries = execute_all(specs, torch.device("cpu"), log=log)
+    assert "1 to do" in log.getvalue()
+    assert summaries[victim.name]["frames"] == pc.frames
+    after = (victim.out / "frames.jsonl").read_text().splitlines()
+    assert after == frames_before                 # resumed: nothing re-tracked
+    (victim.out / "metrics.json").unlink()        # frames cut inconsistently with the checkpoint
+    (victim.out / "frames.jsonl").write_text("\n".join(frames_before[:1]) + "\n")
+    assert run_status(victim) == "new"
+
+
+def test_changed_config_is_not_taken_from_the_cache(swept):
+    import dataclasses
+    pc, data, _ = swept
+    other = dataclasses.replace(pc, budget_scale=0.05)   # every budget differs (HPSO 3 iterations, not 1)
+    specs = plan_runs(other, data.sequences, data.fps, data.lengths)
+    assert all(run_status(s) == "new" for s in specs if s.kind == "track")

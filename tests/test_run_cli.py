@@ -1,0 +1,184 @@
+"""`python -m torchtrack.run` end to end on a tiny synthetic sequence (3 frames, 160x120, 4 views).
+
+The sequence is rendered once per module by the demo path itself (no ``--data``, with
+``--set demo.frames=3 demo.size=[160,120] demo.cache=<tmp>``); that demo run is the module's
+uninterrupted reference run, and the other tests track its rendered folder with ``--data``.
+Every run uses a particle filter of 50 particles from the given initial pose and a background
+model fitted on 3 of the 20 empty-scene plates, so that a frame costs about a second on two
+CPU cores.
+"""
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+import yaml
+
+from torchtrack import run as run_module
+from torchtrack.config import load_config
+from torchtrack.track.tracker import Tracker
+
+TINY = ["--algo", "pf", "--set", "optim.particles=50", "--init", "given", "--device", "cpu",
+        "--set", "observe.background_frames=3", "--quiet"]
+DEMO = ["--set", "demo.frames=3", "--set", "demo.size=[160,120]"]
+
+
+@pytest.fixture(scope="module")
+def full_run(tmp_path_factory):
+    """The demo, rendered into a fresh cache and tracked: (exit code, run folder, sequence, stderr)."""
+    root = tmp_path_factory.mktemp("demo")
+    cache, out = root / "cache", root / "run"
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        rc = run_module.main([*DEMO, "--set", f"demo.cache={cache}", "--out", str(out), *TINY])
+    return rc, out, cache / "builtin_walk_3f_4v_160x120_s0", err.getvalue()
+
+
+@pytest.fixture(scope="module")
+def walk(full_run):
+    """The rendered demo sequence (builtin:walk frames 0-2, 4 views at 160x120)."""
+    return full_run[2]
+
+
+def test_demo_renders_once(full_run, walk, capsys):
+    rc, out, folder, err = full_run
+    assert rc == 0
+    assert "rendering 3 frames of builtin:walk" in err
+    assert (folder / "sequence.yaml").is_file()
+    assert len(list((folder / "background").rglob("*.png"))) == 20 * 4      # the demo's 20 plates
+    # the same settings again reuse the rendered sequence
+    cfg = load_config(settings=[DEMO[1], DEMO[3], f"demo.cache={folder.parent}"])
+    assert run_module.demo_sequence(cfg, torch.device("cpu"), progress=False) == folder
+    assert "rendering" not in capsys.readouterr().err
+
+
+def test_run_folder(full_run, walk):
+    rc, out, _, _ = full_run
+    assert rc == 0
+    for name in ("config.yaml", "frames.jsonl", "checkpoint.pt", "poses.npy", "joints.npy",
+                 "metrics.json", "error.png", "report.md"):
+        assert (out / name).is_file(), name
+    cfg = yaml.safe_load((out / "config.yaml").read_text())
+    assert cfg["algo"] == "pf" and cfg["optim"] == {"particles": 50}
+    assert cfg["tracker"]["init"] == "given" and cfg["data"] == str(walk)
+    assert "device" not in (out / "config.yaml").read_text()
+
+    poses, joints = np.load(out / "poses.npy"), np.load(out / "joints.npy")
+    assert poses.shape == (3, 31) and joints.shape == (3, 15, 3)
+    assert np.isfinite(poses).all() and np.isfinite(joints).all()
+
+    metrics = json.loads((out / "metrics.json").read_text())
+    frames, summary = metrics["frames"], metrics["summary"]
+    assert [f["index"] for f in frames] == [0, 1, 2]
+    for f in frames:
+        for key in ("cost", "overlap", "seconds", "error_mm"):
+            assert isinstance(f[key], float) and math.isfinite(f[key]), key
+        assert not f["lost"]
+    assert [f["evaluations"] for f in frames] == [0, 50, 50]
+    assert summary["frames"] == 3 and summary["lost_frames"] == 0
+    assert summary["mean_error_mm"] == pytest.approx(np.mean([f["error_mm"] for f in frames]))
+    assert summary["mean_error_mm"] < 200.0         # a tracked walk, not a lost one
+    assert summary["algo"] == "pf" and summary["device"] == "cpu"
+    assert summary["evaluations_per_frame"] == 50.0
+
+    overlays = sorted(p.name for p in (out / "overlays").glob("*.png"))
+    assert overlays == ["frame_000000.png", "frame_000001.png", "frame_000002.png"]
+    report = (out / "report.md").read_text()
+    assert "mean_error_mm" in report and "error.png" in report and "overlays/frame_000002.png" in report
+
+    lines = (out / "frames.jsonl").read_text().splitlines()
+    assert len(lines) == 3
+    streamed = np.array([json.loads(ln)["pose"] for ln in lines])
+    assert np.array_equal(streamed, poses)
+
+
+def test_resume_after_interruption_is_bitwise_identical(full_run, walk, tmp_path, monkeypatch):
+    """Interrupt after 2 of 3 frames, resume: the same poses as the uninterrupted run."""
+    full = full_run[1]
+    out = tmp_path / "resumed"
+    args = ["--data", str(walk), "--out", str(out), *TINY, "--set", "overlays=0"]
+    track_frame = Tracker.track_frame
+
+    def interrupted(self, frame, previous_pose, previous_state, t, sequence=None):
+        if t == 2:
+            raise KeyboardInterrupt
+        return track_frame(self, frame, previous_pose, previous_state, t, sequence)
+
+    monkeypatch.setattr(Tracker, "track_frame", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        run_module.main(args)
+    monkeypatch.setattr(Tracker, "track_frame", track_frame)
+    assert len((out / "frames.jsonl").read_text().splitlines()) == 2
+    assert not (out / "poses.npy").exists()
+
+    assert run_module.main([*args, "--resume"]) == 0
+    assert np.array_equal(np.load(out / "poses.npy"), np.load(full / "poses.npy"))
+    assert np.array_equal(np.load(out / "joints.npy"), np.load(full / "joints.npy"))
+    frames = json.loads((out / "metrics.json").read_text())["frames"]
+    assert [f["index"] for f in frames] == [0, 1, 2]
+    assert [f["evaluations"] for f in frames] == [0, 50, 50]
+    assert len((out / "frames.jsonl").read_text().splitlines()) == 3
+
+
+def test_resume_with_other_settings_is_refused(full_run, walk, capsys, tmp_path):
+    full = full_run[1]
+    rc = run_module.main(["--data", str(walk), "--out", str(full), *TINY, "--frames", "0:2", "--resume"])
+    assert rc == 1
+    err = capsys.readouterr().err
+    assert "--resume" in err and "frames" in err
+    rc = run_module.main(["--data", str(walk), "--out", str(tmp_path / "nothing"), *TINY, "--resume"])
+    assert rc == 1 and "no run to resume" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------ bad inputs
+def _fails(argv, capsys, code):
+    rc = run_module.main(argv)
+    assert rc == code
+    return capsys.readouterr().err
+
+
+def test_unknown_algo(capsys):
+    err = _fails(["--algo", "genetic", "--device", "cpu"], capsys, 2)
+    assert "genetic" in err and all(a in err for a in run_module.ALGOS)
+
+
+def test_unknown_set_key(capsys):
+    err = _fails(["--set", "tracker.headings=4", "--device", "cpu"], capsys, 2)
+    assert "tracker.headings" in err and "auto_headings" in err and "init" in err
+
+
+def test_unknown_optimiser_field(walk, capsys):
+    err = _fails(["--data", str(walk), *TINY, "--set", "optim.swarm=3"], capsys, 2)
+    assert "swarm" in err and "particles" in err
+
+
+@pytest.mark.parametrize("frames", ["1:x", "0:1:2:3", "0:3:0", "abc"])
+def test_bad_frames(frames, capsys):
+    err = _fails(["--frames", frames, "--device", "cpu"], capsys, 2)
+    assert "--frames" in err
+
+
+def test_frames_selecting_nothing(walk, capsys):
+    err = _fails(["--data", str(walk), *TINY, "--frames", "10:20"], capsys, 2)
+    assert "selects no frame" in err
+
+
+def test_missing_data_folder(tmp_path, capsys):
+    err = _fails(["--data", str(tmp_path / "absent"), *TINY], capsys, 1)
+    assert "absent" in err and "not found" in err
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="CUDA is present here")
+def test_cuda_without_cuda(walk):
+    with pytest.raises(SystemExit, match="CUDA is not available"):
+        run_module.main(["--data", str(walk), "--device", "cuda", "--quiet"])
+
+
+def test_bad_device():
+    with pytest.raises(SystemExit, match="auto, cpu or cuda"):
+        run_module.main(["--device", "tpu", "--quiet"])

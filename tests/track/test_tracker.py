@@ -1,0 +1,186 @@
+"""Tracker on the golden Brown-layout frame: given / canonical / auto starts, lost frames, seeds.
+
+The first frame's search (``init="canonical"`` and ``"auto"``) always runs the paper's HPSO
+(``HPSO()``: 7200 evaluations in 720 cost calls, tens of seconds at 640x480 on two CPU cores), so
+those tests swap in a 3-particle, 2-iteration HPSO through ``torchtrack.track.tracker.HPSO``.
+"""
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import pytest
+import torch
+
+import torchtrack.track.tracker as tracker_module
+from shared_data import shared_path
+from torchtrack.body import BodyModel, default_std
+from torchtrack.data import SequenceWriter, load_sequence
+from torchtrack.optim import HPSO, make_optimiser
+from torchtrack.track.tracker import FrameResult, Tracker, TrackerConfig
+
+GOLDEN_EDGE = 0.410337566          # golden/README.md: likelihood.npz, pose 60 (the true pose)
+GOLDEN_SILHOUETTE = 0.001953125
+TOLERANCE = {torch.float64: (1e-6, 1e-9), torch.float32: (5e-4, 2e-3)}   # (edge, silhouette)
+
+
+def tiny_hpso(**overrides) -> HPSO:
+    """3 particles x 2 iterations x 12 groups = 72 evaluations."""
+    return HPSO(**{"particles": 3, "inertia_c": 2.0, **overrides})
+
+
+@pytest.fixture(scope="module")
+def brown():
+    return load_sequence(shared_path("golden", "brown_layout"))
+
+
+@pytest.fixture(scope="module")
+def blank_middle(brown, tmp_path_factory):
+    """The golden frame three times in our own layout, the middle frame's masks all empty."""
+    frame = brown[0]
+    out = tmp_path_factory.mktemp("blank_middle") / "seq"
+    with SequenceWriter(out, brown.cameras, fps=60.0) as writer:
+        for masks in (frame.masks, torch.zeros_like(frame.masks), frame.masks):
+            writer.write_frame(frame.images, masks)
+        writer.close(body_shape=brown.body_shape, initial_pose=brown.initial_pose)
+    return load_sequence(out)
+
+
+@pytest.fixture(scope="module")
+def brown_observation(brown):
+    """The golden frame's observation (float32, CPU), computed once for the search tests."""
+    return make_tracker(brown, None).observe(brown[0])
+
+
+def reuse_observation(tracker: Tracker, observation) -> Tracker:
+    """Skip the (deterministic, 0.8 s) observation of the golden frame in search-only tests."""
+    tracker.observe = lambda frame: observation
+    return tracker
+
+
+@pytest.fixture
+def small_init(monkeypatch):
+    """The first-frame search with a tiny HPSO instead of the paper's 7200 evaluations."""
+    monkeypatch.setattr(tracker_module, "HPSO", lambda: tiny_hpso())
+    return tiny_hpso().budget
+
+
+def make_tracker(seq, optimiser, dtype=torch.float32, device="cpu", **config) -> Tracker:
+    model = BodyModel(seq.body_shape).to(device=device, dtype=dtype)
+    return Tracker(model, seq.cameras, optimiser, config=TrackerConfig(**config))
+
+
+def pf(particles: int = 16):
+    return make_optimiser("pf", particles=particles, noise_std=tuple(default_std().tolist()))
+
+
+def check_result(r: FrameResult, dtype=torch.float32):
+    assert r.pose.shape == (31,) and r.joints.shape == (15, 3)
+    assert r.pose.dtype == dtype and r.joints.dtype == dtype
+    assert bool(torch.isfinite(r.pose).all()) and bool(torch.isfinite(r.joints).all())
+    assert math.isfinite(r.cost) and math.isfinite(r.overlap) and r.seconds > 0
+    assert r.cost == pytest.approx(r.edge + r.silhouette, abs=1e-5)
+
+
+# ------------------------------------------------------------------ first frame
+def test_given_init_returns_the_golden_cost(brown, device, dtype):
+    tracker = make_tracker(brown, pf(), dtype=dtype, device=device, init="given")
+    (r,) = tracker.track(brown)
+    check_result(r, dtype)
+    assert r.pose.device.type == device.type
+    assert not r.lost and r.evaluations == 0 and r.index == 0 and r.error_mm is None
+    assert torch.equal(r.pose.cpu(), brown.initial_pose.to(dtype))
+    edge_tol, sil_tol = TOLERANCE[dtype]
+    assert r.edge == pytest.approx(GOLDEN_EDGE, abs=edge_tol)
+    assert r.silhouette == pytest.approx(GOLDEN_SILHOUETTE, abs=sil_tol)
+    assert r.cost == pytest.approx(GOLDEN_EDGE + GOLDEN_SILHOUETTE, abs=edge_tol + sil_tol)
+
+
+def test_given_init_without_initial_pose_is_an_error(brown):
+    tracker = make_tracker(brown, pf(), init="given")
+    location = tracker.locate(SimpleNamespace(foreground=brown[0].masks))
+    with pytest.raises(ValueError, match="initial pose"):
+        tracker.initialise(None, location, tracker.generator(0), SimpleNamespace(initial_pose=None))
+    with pytest.raises(ValueError, match="initial pose"):
+        tracker.initialise(None, location, tracker.generator(0), None)
+
+
+def test_bad_init_mode():
+    with pytest.raises(ValueError, match=r"init must be one of \['auto', 'canonical', 'given'\]"):
+        TrackerConfig(init="oracle")
+
+
+def _inside_window(tracker, r, location, window):
+    assert (tracker.bounds.lower <= r.pose + 1e-6).all() and (r.pose <= tracker.bounds.upper + 1e-6).all()
+    start = tracker.start_pose(location)
+    assert float((r.pose[3:6] - start[3:6]).abs().max()) <= window + 1e-3
+
+
+def test_canonical_init_runs(brown, brown_observation, small_init):
+    tracker = reuse_observation(make_tracker(brown, pf(), init="canonical", seed=1), brown_observation)
+    (r,) = tracker.track(brown)
+    check_result(r)
+    assert not r.lost and r.evaluations == small_init
+    location = tracker.locate(SimpleNamespace(foreground=brown[0].masks))
+    _inside_window(tracker, r, location, tracker.config.translation_window_mm)
+
+
+def test_auto_init_runs(brown, brown_observation, small_init):
+    """Two heading hypotheses, no refinement (the default 8 headings + 1 refinement take 4.5x longer)."""
+    tracker = make_tracker(brown, pf(), init="auto", auto_headings=2, auto_refinements=0, seed=2)
+    reuse_observation(tracker, brown_observation)
+    (r,) = tracker.track(brown)
+    check_result(r)
+    assert not r.lost
+    assert r.evaluations == 2 * small_init + 2        # 2 HPSO runs and 2 re-evaluations
+    location = tracker.locate(SimpleNamespace(foreground=brown[0].masks))
+    _inside_window(tracker, r, location, tracker.config.translation_window_mm)
+
+
+# ------------------------------------------------------------------ later frames
+def test_lost_frame_keeps_the_pose_and_tracking_continues(blank_middle):
+    opt = tiny_hpso()
+    tracker = make_tracker(blank_middle, opt, init="given")
+    results = tracker.track(blank_middle)
+    assert [r.index for r in results] == [0, 1, 2]
+    first, lost, after = results
+    assert not first.lost and lost.lost and not after.lost
+    assert lost.evaluations == 0
+    assert torch.equal(lost.pose, first.pose)                 # previous pose kept
+    assert torch.equal(lost.joints, first.joints)
+    check_result(after)
+    assert after.evaluations == opt.budget                    # searched again, from the kept pose
+    assert after.cost < 1.0                                   # every other golden pose costs > 1
+
+
+def test_never_seen_frame_reports_nan_then_initialises(blank_middle):
+    tracker = make_tracker(blank_middle, pf(), init="given")
+    lost, found = tracker.track(blank_middle, [1, 2])
+    assert lost.lost and math.isnan(lost.cost) and bool(torch.isnan(lost.pose).all())
+    assert lost.joints.shape == (15, 3)
+    assert not found.lost and found.evaluations == 0         # the first frame seen initialises
+    assert found.edge == pytest.approx(GOLDEN_EDGE, abs=5e-4)
+
+
+def test_same_seed_same_poses(blank_middle, brown_observation):
+    """Frame 2 (the golden frame again) from the true pose: the search alone, three times."""
+    start = blank_middle.initial_pose.float()
+
+    def run(seed):
+        tracker = make_tracker(blank_middle, tiny_hpso(), init="given", seed=seed)
+        reuse_observation(tracker, brown_observation)
+        result, _ = tracker.track_frame(blank_middle[2], start, None, 2, blank_middle)
+        return result
+
+    a, b, c = run(0), run(0), run(1)
+    assert torch.equal(a.pose, b.pose) and a.cost == b.cost
+    assert not torch.equal(a.pose, c.pose)
+
+
+def test_generator_depends_on_seed_and_frame(brown):
+    tracker = make_tracker(brown, pf(), seed=4)
+    draw = lambda g: torch.rand(4, generator=g)
+    assert torch.equal(draw(tracker.generator(3)), draw(tracker.generator(3)))
+    assert not torch.equal(draw(tracker.generator(3)), draw(tracker.generator(4)))
+    other = make_tracker(brown, pf(), seed=5)
+    assert not torch.equal(draw(tracker.generator(3)), draw(other.generator(3)))

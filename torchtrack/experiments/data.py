@@ -1,0 +1,123 @@
+"""The sweep's sequences: the paper's motions rendered once into a cache, or given folders."""
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .specs import PaperConfig
+
+BENCHMARK_FPS = 60.0
+
+
+@dataclass(frozen=True)
+class SweepData:
+    """The sequences a sweep runs on.
+
+    Attributes:
+        sequences: motion name -> sequence folder.
+        fps: motion name -> its frame rate (Hz).
+        lengths: motion name -> frames in the folder.
+        oracle: motion name -> [T] per-frame oracle residual in mm (``fit_pose``: the best the
+            cone model can do), or None where the folder has none.
+        notes: lines for the report (fallbacks, skipped motions).
+    """
+
+    sequences: dict
+    fps: dict
+    lengths: dict
+    oracle: dict
+    notes: tuple
+
+
+def _complete(folder: Path) -> bool:
+    import yaml
+    index = folder / "sequence.yaml"
+    if not index.exists():
+        return False
+    return bool((yaml.safe_load(index.read_text()) or {}).get("complete"))
+
+
+def _oracle(folder: Path):
+    path = folder / "ground_truth" / "oracle_residual.npy"
+    return np.load(path).astype(np.float64).reshape(-1) if path.exists() else None
+
+
+def _motions(pc: PaperConfig) -> tuple[list[tuple[str, object, str]], list[str]]:
+    """``[(name, Motion, source)]`` at 60 Hz, ``render_frames`` long, and report notes."""
+    from torchtrack.data.mocap import BUILTIN_MOTIONS, builtin_motion, load_motion
+
+    mocap = Path(pc.mocap).expanduser()
+    notes, out = [], []
+    wanted = list(pc.motions)
+    if not mocap.is_dir():
+        builtin = [m for m in wanted if m in BUILTIN_MOTIONS] or list(BUILTIN_MOTIONS)
+        notes.append(f"mocap folder {mocap} not found: using the built-in procedural motions "
+                     f"{builtin} instead of {wanted} (not the paper's motions)")
+        for m in builtin:
+            out.append((m, builtin_motion(m, frames=pc.render_frames, fps=BENCHMARK_FPS), f"builtin:{m}"))
+        return out, notes
+    for m in wanted:
+        path = mocap / f"humanoid3d_{m}.txt"
+        if not path.exists():
+            if m in BUILTIN_MOTIONS:
+                notes.append(f"{path} not found: {m} is the built-in procedural motion")
+                out.append((m, builtin_motion(m, frames=pc.render_frames, fps=BENCHMARK_FPS), f"builtin:{m}"))
+            else:
+                notes.append(f"skipped {m}: {path} not found")
+            continue
+        motion = load_motion(path)
+        if abs(motion.fps - BENCHMARK_FPS) > 1e-6:
+            motion = motion.resample(BENCHMARK_FPS)
+        out.append((m, motion[: pc.render_frames], str(path)))
+    return out, notes
+
+
+def prepare_data(pc: PaperConfig, progress: bool = True) -> SweepData:
+    """Render (once, cached under ``pc.data_cache``) or read the sweep's sequences."""
+    from torchtrack.data import load_sequence
+
+    sequences, notes = {}, []
+    if pc.sequences:
+        for folder in pc.sequences:
+            path = Path(folder).expanduser().resolve()
+            if not path.is_dir():
+                raise FileNotFoundError(f"--sequence {folder}: not a folder")
+            name = path.name
+            if name in sequences:
+                name = f"{name}_{len(sequences)}"
+            sequences[name] = str(path)
+    else:
+        import torch
+
+        from torchtrack.data.synthetic.pipeline import synthesize
+
+        motions, notes = _motions(pc)
+        cache = Path(pc.data_cache).expanduser()
+        w, h = pc.size
+        for name, motion, source in motions:
+            key = (f"{name}_{BENCHMARK_FPS:g}hz_{len(motion)}f_{pc.views}v_{w}x{h}"
+                   f"_s{pc.render_seed}_b{pc.background_frames}")
+            folder = cache / key
+            if not _complete(folder):
+                if progress:
+                    print(f"rendering {len(motion)} frames of {name} into {folder}", file=sys.stderr)
+                synthesize(motion, folder, views=pc.views, size=(w, h), seed=pc.render_seed,
+                           background_frames=pc.background_frames, device=torch.device("cpu"),
+                           overwrite=True, progress=False, source=source)
+            sequences[name] = str(folder)
+        if not sequences:
+            raise FileNotFoundError("no benchmark motion could be prepared: " + "; ".join(notes))
+    fps, lengths, oracle = {}, {}, {}
+    for name, folder in sequences.items():
+        seq = load_sequence(folder)
+        if seq.ground_truth is None:
+            raise ValueError(f"sequence {folder} has no ground truth: the paper sweep needs joints to "
+                             f"score against")
+        if seq.initial_pose is None:
+            raise ValueError(f"sequence {folder} has no initial pose (initial_pose.txt): the tracking "
+                             f"runs start from it (init='given')")
+        fps[name], lengths[name], oracle[name] = float(seq.fps), len(seq), _oracle(Path(folder))
+    return SweepData(sequences, fps, lengths, oracle, tuple(notes))
