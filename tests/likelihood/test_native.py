@@ -27,7 +27,7 @@ def _poses(lk, dtype, cams, n=24):
 
 
 @needs_cpp
-@pytest.mark.parametrize("dtype, tol", [(torch.float64, 0.0), (torch.float32, 1e-6)])
+@pytest.mark.parametrize("dtype, tol", [(torch.float64, 1e-13), (torch.float32, 1e-6)])
 def test_cpp_matches_torch_path(scene, dtype, tol):
     lk, obs, cams, shape = scene
     model = BodyModel(shape).to(dtype=dtype)
@@ -37,7 +37,7 @@ def test_cpp_matches_torch_path(scene, dtype, tol):
     assert torch.equal(a.edge_count, b.edge_count) and torch.equal(a.silhouette_count, b.silhouette_count)
     assert int(a.edge_count[0]) == 0 and int(a.edge_count[-1]) > 100
     for x, y in ((a.edge, b.edge), (a.silhouette, b.silhouette), (a.total, b.total)):
-        assert float((x - y).abs().max()) <= max(tol, 1e-13 if dtype == torch.float64 else 0.0)
+        assert float((x - y).abs().max()) <= tol      # float64: summation order only
     assert torch.equal(a.valid, b.valid)
 
 
@@ -84,7 +84,7 @@ def test_torch_backend_on_device(scene, device):
 
 @pytest.mark.slow
 @pytest.mark.skipif(os.environ.get("TORCHTRACK_SLOW") != "1",
-                    reason="compiles a graph (~20-35 s on 2 cores): set TORCHTRACK_SLOW=1")
+                    reason="compiles graphs (~20-40 s on 2 cores): set TORCHTRACK_SLOW=1")
 @pytest.mark.parametrize("backend", ["auto", "torch"])
 def test_compiled_end_to_end_golden(scene, backend):
     """compile=True (compiled geometry graph; with the torch backend also the dense sums)

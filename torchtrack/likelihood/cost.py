@@ -18,7 +18,6 @@ elsewhere); see :class:`PoseCost` for ``backend`` and ``compile``.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import torch

@@ -81,6 +81,11 @@ class TrackerConfig:
             position on every later frame. PSO's inertia starts at w = 2, so a swarm first flies
             out to its bounds: with the whole room as bounds it lands where the body leaves the
             images and the few samples still inside cost nothing.
+        track_window_rad: half-width of the angle bounds around the previous frame's angles
+            (within the anatomical limits) on every later frame; the same for every optimiser.
+            Far above the motion between frames (~0.1 rad at 60 Hz), it keeps each frame's
+            search local, so that a swarm's first, inertia-driven sweep cannot carry a limb into
+            a wrong pose that the one-way silhouette term scores as well as the right one.
         lost_min_pixels, lost_min_views: a frame with fewer views showing at least that much
             foreground is marked lost (last pose kept); the person is re-found when back.
     """
@@ -97,6 +102,7 @@ class TrackerConfig:
     auto_refinements: int = 1
     translation_window_mm: float = 500.0
     track_window_mm: float = 300.0
+    track_window_rad: float = 0.6
     lost_min_pixels: int = 200
     lost_min_views: int = 2
 
@@ -232,13 +238,19 @@ class Tracker:
         t = torch.stack([c[0], c[1], c.new_tensor(z)])
         return canonical_pose(shape, heading=heading, translation=t, dtype=self.dtype, device=self.device)
 
-    def _window_bounds(self, centre: torch.Tensor, window: float | None = None) -> Bounds:
-        """The search limits with the translation narrowed to ``centre`` +- ``window`` mm."""
+    def _window_bounds(self, centre: torch.Tensor, window: float | None = None,
+                       pose: torch.Tensor | None = None, angle_window: float | None = None) -> Bounds:
+        """The search limits with the translation narrowed to ``centre`` +- ``window`` mm and,
+        when ``pose`` is given, every angle to ``pose`` +- ``angle_window`` rad."""
         lo, hi = self.bounds.lower.clone(), self.bounds.upper.clone()
+        if pose is not None and angle_window is not None:
+            lo = torch.maximum(lo, pose - angle_window)
+            hi = torch.minimum(hi, pose + angle_window)
+            lo, hi = torch.minimum(lo, hi), torch.maximum(lo, hi)
         w = self.config.translation_window_mm if window is None else window
         idx = list(TRANSLATION_DOFS)
-        lo[idx] = torch.maximum(lo[idx], centre - w)
-        hi[idx] = torch.minimum(hi[idx], centre + w)
+        lo[idx] = torch.maximum(self.bounds.lower[idx], centre - w)
+        hi[idx] = torch.minimum(self.bounds.upper[idx], centre + w)
         return Bounds(lo, hi)
 
     def initialise(self, observation, location: PersonLocation, generator, sequence=None):
@@ -306,7 +318,8 @@ class Tracker:
         else:
             cost = CountingCost(self.cost(observation))
             spread = _spread(self.config.spread_angle_rad, self.config.spread_mm, previous_pose)
-            bounds = self._window_bounds(previous_pose[3:6], self.config.track_window_mm)
+            bounds = self._window_bounds(previous_pose[3:6], self.config.track_window_mm,
+                                         previous_pose, self.config.track_window_rad)
             pose, state = self.optimiser.run(cost, previous_pose, bounds, generator,
                                              spread=spread, previous=previous_state)
             evaluations = cost.evaluations
