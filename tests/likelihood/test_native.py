@@ -95,6 +95,7 @@ def test_compiled_end_to_end_golden(scene, backend):
     t0 = time.perf_counter()
     terms = cost.terms(torch.tensor(lk["poses"], dtype=dtype))
     assert time.perf_counter() - t0 < 120
+    assert cost._geometry is not cost._geometry_tensors           # compiled, no eager fallback
     e_tol, s_tol, n_tol = END_TO_END[dtype]
     assert np.abs(terms.edge.double().numpy() - lk["edge_mean"]).max() < e_tol
     assert np.abs(terms.silhouette.double().numpy() - lk["sil_mean"]).max() < s_tol
@@ -141,3 +142,18 @@ def test_native_bad_input():
         native.native_terms(torch.zeros(3, 4, 10, 4), torch.zeros(4, 5, 5), torch.zeros(4, 5, 5))
     with pytest.raises(ValueError, match="maps"):
         native.native_terms(torch.zeros(3, 4, 10, 4, 2), torch.zeros(3, 5, 5), torch.zeros(3, 5, 5))
+
+
+def test_failing_compile_falls_back_to_eager(scene):
+    lk, obs, cams, shape = scene
+    cost = PoseCost(BodyModel(shape), cams, obs)
+    eager = cost.terms(torch.tensor(lk["poses"][58:]))
+
+    def broken(x):
+        raise RuntimeError("inductor: no compiler")
+
+    cost._geometry = broken                                       # what compile=True installs
+    with pytest.warns(RuntimeWarning, match="torch.compile failed"):
+        terms = cost.terms(torch.tensor(lk["poses"][58:]))
+    assert torch.equal(terms.total, eager.total)
+    assert cost._geometry == cost._geometry_tensors

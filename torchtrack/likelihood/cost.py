@@ -18,6 +18,7 @@ elsewhere); see :class:`PoseCost` for ``backend`` and ``compile``.
 """
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import torch
@@ -271,11 +272,24 @@ class PoseCost(nn.Module):
         rows, cols = fused.silhouette_counts(traps, self.silhouette_step, self.min_segments)
         return traps, edge_n, rows, cols, invalid
 
+    def _run_geometry(self, x: torch.Tensor):
+        """:meth:`_geometry_tensors`, compiled where asked; a compile that fails (no working
+        toolchain) falls back to eager with a warning (an error of the inputs re-raises there)."""
+        if self._geometry is self._geometry_tensors:
+            return self._geometry_tensors(x)
+        try:
+            return self._geometry(x)
+        except Exception as exc:  # noqa: BLE001 - torch.compile raises many kinds
+            warnings.warn(f"PoseCost: torch.compile failed ({type(exc).__name__}: {str(exc)[:200]}); "
+                          "running eager", RuntimeWarning, stacklevel=3)
+            self._geometry = self._geometry_tensors
+            return self._geometry_tensors(x)
+
     def terms(self, particles: torch.Tensor) -> CostTerms:
         """All cost terms of ``particles`` [N, 31] (framework order)."""
         particles = check_pose(particles)
         x = particles.to(self.edges.dtype)
-        traps, edge_n, rows, cols, invalid = self._geometry(x)
+        traps, edge_n, rows, cols, invalid = self._run_geometry(x)
         if self.lookup == "nearest":
             edge, n_edge, sil, n_sil = self._nearest_terms(traps, edge_n, rows, cols)
         else:
