@@ -40,7 +40,7 @@ from torchtrack.body import BodyModel, BodyShape  # noqa: E402
 from torchtrack.config import load_config  # noqa: E402
 from torchtrack.data import load_sequence  # noqa: E402
 from torchtrack.run import make_optimiser_for  # noqa: E402
-from torchtrack.track.tracker import Tracker, TrackerConfig  # noqa: E402
+from torchtrack.track.tracker import LikelihoodConfig, Tracker, TrackerConfig  # noqa: E402
 
 SETUPS = {   # name -> preset
     "hpso_sequential": "hpso.yaml",
@@ -148,12 +148,14 @@ def emit(name: str, value) -> None:
     print(f"{name}={value:.6g}" if isinstance(value, float) else f"{name}={value}", flush=True)
 
 
-def bench_device(seq, device: torch.device, dtype: torch.dtype, setups, tracked: int) -> None:
-    dev = device.type
+def bench_device(seq, device: torch.device, dtype: torch.dtype, setups, tracked: int,
+                 compile_geometry: bool = False) -> None:
+    dev = device.type + ("_compiled" if compile_geometry else "")
     shape = seq.body_shape if seq.body_shape is not None else BodyShape.default()
     model = BodyModel(shape).to(device=device, dtype=dtype)
     clock = Clock(device)
-    tracker = TimedTracker(model, seq.cameras, None, config=TrackerConfig(init="given"))
+    tracker = TimedTracker(model, seq.cameras, None, config=TrackerConfig(init="given"),
+                           likelihood=LikelihoodConfig(compile=compile_geometry))
     tracker.clock = clock
     tracker.fit_background(seq)
 
@@ -216,6 +218,8 @@ def main(argv=None) -> int:
     parser.add_argument("--devices", default=None, help="comma list (default: cpu, and cuda if present)")
     parser.add_argument("--setups", default=",".join(SETUPS), help=f"comma list of {list(SETUPS)}")
     parser.add_argument("--dtype", default="float32", choices=["float32", "float64"])
+    parser.add_argument("--compile", action="store_true",
+                        help="also time with the likelihood's geometry graph compiled (torch.compile)")
     args = parser.parse_args(argv)
     setups = [s for s in args.setups.split(",") if s]
     unknown = [s for s in setups if s not in SETUPS]
@@ -243,6 +247,8 @@ def main(argv=None) -> int:
         if device.type == "cuda":
             emit("cuda_device", torch.cuda.get_device_name(device).replace(" ", "_"))
         bench_device(seq, device, dtype, setups, args.tracked)
+        if args.compile and device.type == "cpu":
+            bench_device(seq, device, dtype, setups, args.tracked, compile_geometry=True)
     return 0
 
 

@@ -36,8 +36,10 @@ from torchtrack.optim.bounds import Bounds
 from torchtrack.optim.pso import inertia_weights, sample_swarm, swarm_iteration
 
 #: Parallel stages over ``HPSO_GROUPS`` (indices into it): position, orientation, torso, then
-#: arms + head (groups 4-8 of the paper), then legs (groups 9-12).
-PARALLEL_STAGES: tuple[tuple[int, ...], ...] = ((0,), (1,), (2,), (3, 4, 5, 6, 7), (8, 9, 10, 11))
+#: the upper limbs and the head at once (upper arms, head, upper legs: the paper's steps 4, 6, 8,
+#: 9, 11), then the lower limbs at once (lower arms and legs: steps 5, 7, 10, 12), so that no
+#: swarm searches a segment whose parent is being searched in the same stage.
+PARALLEL_STAGES: tuple[tuple[int, ...], ...] = ((0,), (1,), (2,), (3, 5, 7, 8, 10), (4, 6, 9, 11))
 
 
 @dataclass(frozen=True)
