@@ -25,17 +25,23 @@ import torch
 from .tracker import FrameResult
 
 
+def _finite_or_none(v):
+    return None if isinstance(v, float) and not math.isfinite(v) else v
+
+
 def _result_to_json(r: FrameResult) -> dict:
-    d = {k: v for k, v in asdict(r).items() if k not in ("pose", "joints")}
-    d["pose"] = r.pose.detach().cpu().double().tolist()
-    d["joints"] = r.joints.detach().cpu().double().tolist()
+    """One frame as strict JSON (non-finite numbers, e.g. of a frame never seen, become null)."""
+    d = {k: _finite_or_none(v) for k, v in asdict(r).items() if k not in ("pose", "joints")}
+    d["pose"] = [_finite_or_none(x) for x in r.pose.detach().cpu().double().tolist()]
+    d["joints"] = [[_finite_or_none(x) for x in j] for j in r.joints.detach().cpu().double().tolist()]
     return d
 
 
 def _result_from_json(d: dict) -> FrameResult:
-    d = dict(d)
-    d["pose"] = torch.tensor(d["pose"], dtype=torch.float64)
-    d["joints"] = torch.tensor(d["joints"], dtype=torch.float64)
+    d = {k: (math.nan if v is None and k not in ("error_mm",) else v) for k, v in d.items()}
+    nan = math.nan
+    d["pose"] = torch.tensor([nan if x is None else x for x in d["pose"]], dtype=torch.float64)
+    d["joints"] = torch.tensor([[nan if x is None else x for x in j] for j in d["joints"]], dtype=torch.float64)
     return FrameResult(**d)
 
 

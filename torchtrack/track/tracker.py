@@ -54,7 +54,7 @@ class ObserveConfig:
     morph_kernel: int = 3             # opening: removes speckle, keeps thin limbs
     close_kernel: int = 7             # closing: bridges gaps
     fill_holes: bool = True           # a shirt that matches the wall leaves holes
-    keep_largest: int = 1             # foreground blobs kept per view (one person)
+    keep_largest: int = 1             # foreground blobs kept per view (one person; 0: all)
     shadows: bool = True
     shadow_value: float = 0.5         # pixels only the shadow test removes are ambiguous
 
@@ -204,7 +204,8 @@ class Tracker:
         oc = self.observe_config
         model = BackgroundModel(components=oc.background_components, morph_kernel=oc.morph_kernel,
                                 close_kernel=oc.close_kernel, fill_holes=oc.fill_holes,
-                                keep_largest=oc.keep_largest, shadows=oc.shadows,
+                                keep_largest=oc.keep_largest if oc.keep_largest > 0 else None,
+                                shadows=oc.shadows,
                                 shadow_value=oc.shadow_value)
         plates = sequence.background
         n = len(plates) if oc.background_frames <= 0 else min(oc.background_frames, len(plates))
