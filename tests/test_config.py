@@ -36,12 +36,17 @@ def test_every_field_is_documented(cls):
     assert undocumented == []
 
 
+#: Tracker defaults that deliberately differ from PoseCost's framework defaults.
+TRACKER_OVERRIDES = {"bidirectional_weight": 1.0, "coverage_points": 192}
+
+
 def test_likelihood_fields_are_pose_cost_options():
-    """LikelihoodConfig is documented by PoseCost: every field is one of its keyword options."""
+    """LikelihoodConfig is documented by PoseCost: every field is one of its keyword options,
+    with PoseCost's default except the documented tracker overrides (the two-way term)."""
     params = inspect.signature(PoseCost.__init__).parameters
     for f in dataclasses.fields(LikelihoodConfig):
         assert f.name in params, f"{f.name} is not a PoseCost option"
-        assert params[f.name].default == f.default, f.name
+        assert TRACKER_OVERRIDES.get(f.name, params[f.name].default) == f.default, f.name
 
 
 def test_no_config_names_a_device():
