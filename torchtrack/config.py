@@ -27,6 +27,9 @@ class DemoConfig:
         size: (width, height) of the rendered views.
         seed: render seed.
         cache: folder for the rendered sequence (reused when it exists and matches).
+        init: the demo's first-frame start (``given``: the rendered sequence's initial pose;
+            ``--init auto`` on the command line tries self-initialisation instead, which on this
+            small demo often starts facing the wrong way).
     """
 
     motion: str = "builtin:walk"
@@ -35,6 +38,7 @@ class DemoConfig:
     size: tuple[int, int] = (320, 240)
     seed: int = 0
     cache: str = "~/.cache/torchtrack/demo"
+    init: str = "given"
 
 
 @dataclass(frozen=True)

@@ -90,6 +90,8 @@ def resolve_config(args) -> RunConfig:
     if tracker:
         flags["tracker"] = tracker
     cfg = merge(cfg, flags)
+    if cfg.data is None and args.init is None:       # the demo: its own start (see DemoConfig.init)
+        cfg = merge(cfg, {"tracker": {"init": cfg.demo.init}})
     if cfg.algo not in ALGOS:
         raise ConfigError(f"unknown algo {cfg.algo!r}; valid: {list(ALGOS)}")
     if cfg.dtype not in ("float32", "float64"):
