@@ -102,8 +102,6 @@ def resolve_config(args) -> RunConfig:
 
 def demo_sequence(cfg: RunConfig, device, progress: bool = True) -> Path:
     """Render (once, cached) the demo's synthetic sequence and return its folder."""
-    import json
-
     from torchtrack.data.mocap import load_motion
     from torchtrack.data.synthetic.pipeline import synthesize
 
@@ -121,7 +119,6 @@ def demo_sequence(cfg: RunConfig, device, progress: bool = True) -> Path:
     print(f"demo: rendering {d.frames} frames of {d.motion} into {folder}", file=sys.stderr)
     synthesize(motion, folder, views=d.views, size=tuple(d.size), seed=d.seed, overwrite=True,
                progress=progress, source=d.motion)
-    json.dumps({})
     return folder
 
 

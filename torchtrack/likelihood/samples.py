@@ -17,7 +17,6 @@ The result has exactly the framework's points, in number and position.
 """
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 
 import torch
@@ -64,12 +63,6 @@ def _slots(counts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     Returns:
         (group [S], k [S]): the group of each slot and its index inside the group.
     """
-    return _slots_cached(tuple(counts.tolist()), counts.device)
-
-
-@functools.lru_cache(maxsize=256)
-def _slots_cached(counts: tuple[int, ...], device) -> tuple[torch.Tensor, torch.Tensor]:
-    counts = torch.tensor(counts, device=device)
     group = torch.repeat_interleave(torch.arange(counts.numel(), device=counts.device), counts)
     start = torch.cumsum(counts, 0) - counts
     k = torch.arange(group.numel(), device=counts.device) - start[group]
