@@ -7,7 +7,7 @@ import torch
 
 from shared_data import shared_path
 from torchtrack.body.dofs import DOF_NAMES, default_limits
-from torchtrack.body.fit import (PRIOR_DOFS, PoseFit, estimate_stature, fit_body_shape, fit_pose,
+from torchtrack.body.fit import (MIRROR_JOINTS, PRIOR_DOFS, PoseFit, estimate_stature, fit_body_shape, fit_pose, flip_facing,
                                  initial_poses, joint_lengths)
 from torchtrack.body.model import BodyModel
 from torchtrack.body.pose import canonical_pose
@@ -251,3 +251,24 @@ def test_fit_real_deepmimic_walk():
     assert fit.residual.mean() < 20.0 and fit.residual.max() < 40.0, (fit.residual.mean(), fit.residual.max())
     # temporally smooth: no heading jumps, limb angles step little between 30 Hz frames
     assert (fit.poses[1:, 2] - fit.poses[:-1, 2]).abs().max() < 0.5
+
+
+def test_flip_facing_turns_round_and_swaps_the_sides():
+    shape = BodyShape.default(1750.0)
+    model = BodyModel(shape)
+    poses = random_poses(shape, 4, seed=3, noise=0.2)
+    flipped = flip_facing(model, poses)
+    assert flipped.shape == poses.shape and flipped.dtype == poses.dtype
+    joints, fj = model(poses).joints, model(flipped).joints
+    # the flip's left joints are where the pose's right joints are (a few mm: limits, shape)
+    assert float((fj - joints[:, list(MIRROR_JOINTS)]).norm(dim=-1).mean()) < 25.0
+    assert float((fj - joints).norm(dim=-1).mean()) > 100.0      # not the same pose
+    turn = torch.remainder(flipped[:, 2] - poses[:, 2], 2 * math.pi)
+    assert torch.allclose(turn, torch.full_like(turn, math.pi), atol=0.35)
+    lo, hi = default_limits(poses.dtype)
+    assert bool(((flipped >= lo - 0.05) & (flipped <= hi + 0.05))[:, 3:].all())
+    twice = flip_facing(model, flipped[0])                         # [31] in, [31] out
+    assert twice.shape == (31,)
+    assert float((model(twice[None]).joints[0] - joints[0]).norm(dim=-1).mean()) < 25.0
+    with pytest.raises(ValueError, match="expected poses"):
+        flip_facing(model, poses[:, :30])

@@ -98,3 +98,32 @@ def test_config_validation():
     with pytest.raises(ValueError, match="group indices < D"):
         HPSO(groups=(DofGroup("a", (40,)),)).init(torch.zeros(31), sphere_problem(
             torch.device("cpu"), torch.float32)[1], torch.Generator())
+
+
+@pytest.mark.parametrize("mode", ["sequential", "parallel"])
+def test_run_many_batches_the_hypotheses_and_searches_each(mode, dtype):
+    mean, bounds, cost, _ = sphere_problem(torch.device("cpu"), dtype)
+    n, k, h = 6, 9, 3
+    opt = HPSO(particles=n, inertia_c=k, mode=mode)
+    g = torch.Generator().manual_seed(0)
+    means = torch.stack([mean, mean + 0.05, mean - 0.05]).clamp(bounds.lower, bounds.upper)
+    counting = CountingCost(cost, bounds=bounds)
+    best, best_cost = opt.run_many(counting, means, bounds, g)
+    assert best.shape == (h, 31) and best_cost.shape == (h,) and best.dtype == dtype
+    stage_rows = [len(s) * n * h for s in opt.schedule for _ in range(k)]
+    assert counting.row_counts == stage_rows + [h]      # one call per iteration, plus the final costs
+    assert counting.rows == h * opt.budget + h
+    assert counting.out_of_bounds == 0
+    assert torch.allclose(best_cost, cost(best))
+    start = cost(means)
+    assert bool((best_cost < 0.2 * start).all())        # every hypothesis improved on its own
+    with pytest.raises(ValueError, match=r"means \[H, D\]"):
+        opt.run_many(cost, mean, bounds, g)
+
+
+def test_run_many_of_one_equals_run():
+    mean, bounds, cost, _ = sphere_problem(torch.device("cpu"), torch.float64)
+    opt = HPSO(particles=5, inertia_c=6)
+    est, _ = opt.run(cost, mean, bounds, torch.Generator().manual_seed(3))
+    best, _ = opt.run_many(cost, mean[None], bounds, torch.Generator().manual_seed(3))
+    assert torch.equal(best[0], est)

@@ -587,3 +587,33 @@ def fit_pose(shape: BodyShape | BodyModel, joints, *, init=None, method: str = "
         err = (model(pose).joints - target).norm(dim=-1)                      # [T, 15]
     return PoseFit(poses=pose.to(out_dtype), residual=err.mean(1).to(out_dtype),
                    joint_errors=err.to(out_dtype))
+
+
+#: ``joints[..., MIRROR_JOINTS, :]`` swaps the left and right joints of :data:`JOINT_NAMES`.
+MIRROR_JOINTS: tuple[int, ...] = tuple(
+    JOINT_NAMES.index(n.replace("l_", "#").replace("r_", "l_").replace("#", "r_")) for n in JOINT_NAMES)
+
+
+def flip_facing(model: BodyModel, poses: torch.Tensor) -> torch.Tensor:
+    """The front/back "kinematic flip" of poses: facing the other way, same silhouette.
+
+    A cone model's silhouettes and edges barely tell a person's front from the back: the pose
+    turned by pi with left and right limbs exchanged projects nearly the same. This returns, for
+    each pose, the anatomically valid pose whose left joints lie where the pose's right joints
+    are (and vice versa): :func:`fit_pose` on the left/right-swapped joints, which inverts the
+    heading. Knees and elbows bend one way only, so the flip of a bent limb is the nearest pose
+    that the limits allow; a search started from both tells the two apart by their cost.
+
+    Args:
+        model: the body model (shape, dtype and device).
+        poses: [H, 31] (or [31]) poses.
+    Returns:
+        poses of the same shape, dtype and device.
+    """
+    single = poses.dim() == 1
+    poses = poses[None] if single else poses
+    if poses.dim() != 2 or poses.shape[-1] != NUM_DOFS:
+        raise ValueError(f"expected poses [H, {NUM_DOFS}] or [{NUM_DOFS}], got {tuple(poses.shape)}")
+    joints = model(poses).joints[:, list(MIRROR_JOINTS)]
+    flipped = fit_pose(model, joints).to(dtype=poses.dtype, device=poses.device)
+    return flipped[0] if single else flipped

@@ -30,6 +30,7 @@ from torchtrack.optim.base import (
     check_inputs,
     check_positive_int,
     check_previous,
+    evaluate,
     resolve_std,
 )
 from torchtrack.optim.bounds import Bounds
@@ -181,23 +182,29 @@ class HPSO(RunLoop):
             evaluations=0,
         )
 
-    def step(self, state: HPSOState, cost: CostFn, generator: torch.Generator) -> HPSOState:
-        """One hierarchy stage: its S swarms run all iterations, one cost call of S * N rows each."""
-        if self.done(state):
-            raise RuntimeError(f"the hierarchy has done its {len(self.schedule)} stages")
-        stage = self.schedule[state.stage]
-        best, bounds = state.best, state.bounds
-        d, s, n = best.shape[0], len(stage), self.particles
+    def _stage(self, stage: tuple[int, ...], best: Tensor, spread: Tensor, bounds: Bounds, cost: CostFn,
+               generator: torch.Generator) -> tuple[Tensor, Tensor, Tensor]:
+        """One hierarchy stage for H poses at once: H x S swarms, one cost call per iteration.
+
+        Args:
+            stage: indices into ``groups`` (S of them) searched together.
+            best: [H, D] the current best of each hypothesis.
+        Returns:
+            ``(new_best [H, D], swarm_cost [H, S], positions [H * S, N, D])``.
+        """
+        h, d = best.shape
+        s, n = len(stage), self.particles
         owner = torch.full((d,), -1, dtype=torch.long)
         for k, g in enumerate(stage):
             owner[list(self.groups[g].indices)] = k
         owner = owner.to(best.device)
         mask = owner[None] == torch.arange(s, device=best.device)[:, None]  # [S, D]
-        base = best.expand(s, d)
-        x = sample_swarm(base, state.spread, mask, n, bounds, generator)  # [S, N, D]
+        mask = mask.repeat(h, 1)                                             # [H * S, D]
+        base = best[:, None, :].expand(h, s, d).reshape(h * s, d)
+        x = sample_swarm(base, spread, mask, n, bounds, generator)  # [H * S, N, D]
         v = torch.zeros_like(x)
         pb = x
-        pc = torch.full((s, n), math.inf, dtype=best.dtype, device=best.device)
+        pc = torch.full((h * s, n), math.inf, dtype=best.dtype, device=best.device)
         mask3 = mask[:, None, :]
         v_max = bounds.width
         c1, c2 = self.c1, self.c2
@@ -206,18 +213,52 @@ class HPSO(RunLoop):
                 cost, x, v, pb, pc, w, c1, c2, bounds, v_max, mask3, generator
             )
         owned = owner >= 0
-        merged = swarm_best.gather(0, owner.clamp(min=0)[None]).squeeze(0)
+        swarm_best = swarm_best.reshape(h, s, d)
+        merged = swarm_best.gather(1, owner.clamp(min=0)[None, None].expand(h, 1, d)).squeeze(1)
         new_best = torch.where(owned, merged, best)
-        best_cost = swarm_cost[0] if s == 1 else torch.full_like(swarm_cost[0], math.nan)
+        return new_best, swarm_cost.reshape(h, s), x
+
+    def step(self, state: HPSOState, cost: CostFn, generator: torch.Generator) -> HPSOState:
+        """One hierarchy stage: its S swarms run all iterations, one cost call of S * N rows each."""
+        if self.done(state):
+            raise RuntimeError(f"the hierarchy has done its {len(self.schedule)} stages")
+        stage = self.schedule[state.stage]
+        best, d, s = state.best, state.best.shape[0], len(stage)
+        new_best, swarm_cost, x = self._stage(stage, best[None], state.spread, state.bounds, cost, generator)
+        best_cost = swarm_cost[0, 0] if s == 1 else torch.full_like(swarm_cost[0, 0], math.nan)
         return HPSOState(
-            best=new_best,
+            best=new_best[0],
             best_cost=best_cost,
             spread=state.spread,
-            bounds=bounds,
-            particles=x.reshape(s * n, d),
+            bounds=state.bounds,
+            particles=x.reshape(-1, d),
             stage=state.stage + 1,
-            evaluations=state.evaluations + s * n * self.iterations,
+            evaluations=state.evaluations + s * self.particles * self.iterations,
         )
+
+    def run_many(self, cost: CostFn, means: Tensor, bounds: Bounds, generator: torch.Generator,
+                 spread: Tensor | None = None) -> tuple[Tensor, Tensor]:
+        """H independent searches at once (multi-start): every stage runs the H hypotheses'
+        swarms together, so each PSO iteration is ONE cost call of H * S * N rows instead of H
+        small ones. Each hypothesis gets this optimiser's full budget.
+
+        Args:
+            cost: ``[M, D] -> [M]``.
+            means: [H, D] the poses to search around (one search each).
+            bounds: D-dimensional limits shared by all hypotheses.
+            generator: on the means' device.
+            spread: [D] std of each swarm's initial Gaussian (see ``init``), or None.
+        Returns:
+            ``(best [H, D], cost [H])``: each search's estimate and its cost (one extra cost
+            call of H rows).
+        """
+        if means.dim() != 2 or means.shape[0] < 1:
+            raise ValueError(f"expected means [H, D] with H >= 1, got {tuple(means.shape)}")
+        state = self.init(means[0], bounds, generator, spread=spread)
+        best = state.bounds.clamp(means)
+        for stage in self.schedule:
+            best, _, _ = self._stage(stage, best, state.spread, state.bounds, cost, generator)
+        return best, evaluate(cost, best)
 
     def done(self, state: HPSOState) -> bool:
         return state.stage >= len(self.schedule)

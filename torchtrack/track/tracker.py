@@ -81,7 +81,9 @@ class TrackerConfig:
         auto_headings: heading hypotheses of ``auto`` (evenly spaced).
         auto_arm_spread_rad: shoulder-angle std of ``auto`` (reaches an arm above the head).
         auto_bidirectional_weight: weight of the two-way silhouette term during ``auto``.
-        auto_refinements: extra HPSO passes from the best hypothesis.
+        auto_keep: heading hypotheses kept after the first search.
+        auto_flip: also try each kept hypothesis's front/back kinematic flip.
+        auto_refinements: HPSO passes around every candidate after that.
         translation_window_mm: half-width of the translation bounds around the located centre
             on the first frame.
         track_window_mm: half-width of the translation bounds around the previous frame's
@@ -106,7 +108,9 @@ class TrackerConfig:
     auto_headings: int = 8
     auto_arm_spread_rad: float = 1.5
     auto_bidirectional_weight: float = 1.0
-    auto_refinements: int = 1
+    auto_keep: int = 3
+    auto_flip: bool = True
+    auto_refinements: int = 2
     translation_window_mm: float = 500.0
     track_window_mm: float = 300.0
     track_window_rad: float = 0.6
@@ -279,7 +283,19 @@ class Tracker:
         return self._auto(observation, location, bounds, generator)
 
     def _auto(self, observation, location, bounds, generator):
-        """Heading hypotheses x HPSO with the two-way silhouette term, then refinement."""
+        """Self-initialisation: heading hypotheses, their front/back flips, refinement.
+
+        1. ``auto_headings`` canonical starts evenly spaced in heading at the located centre,
+           searched by HPSO at once (:meth:`HPSO.run_many`), with the two-way silhouette term and
+           a wide shoulder spread (an arm may be raised).
+        2. The ``auto_keep`` best and, with ``auto_flip``, their front/back kinematic flips
+           (:func:`~torchtrack.body.fit.flip_facing`): the cone model's silhouettes barely tell
+           front from back, so each surviving hypothesis is also tried facing the other way.
+        3. ``auto_refinements`` HPSO passes around each candidate with the tracking spread; the
+           lowest cost wins.
+        """
+        from torchtrack.body.fit import flip_facing
+
         cfg = self.config
         cost = CountingCost(self.cost(observation, bidirectional_weight=cfg.auto_bidirectional_weight))
         k = max(int(cfg.auto_headings), 1)
@@ -287,20 +303,22 @@ class Tracker:
         spread[2] = math.pi / k
         spread[[16, 17, 18, 22, 23, 24]] = cfg.auto_arm_spread_rad
         hpso = HPSO()
-        best_pose, best_cost = None, math.inf
-        for h in range(k):
-            start = self.start_pose(location, heading=2 * math.pi * h / k - math.pi)
-            pose, _ = hpso.run(cost, start, bounds, generator, spread=spread)
-            c = float(cost(pose[None])[0])
-            if c < best_cost:
-                best_pose, best_cost = pose, c
-        refine = _spread(cfg.spread_angle_rad, cfg.spread_mm, best_pose)
+        starts = torch.stack([self.start_pose(location, heading=2 * math.pi * h / k - math.pi) for h in range(k)])
+        poses, costs = hpso.run_many(cost, starts, bounds, generator, spread=spread)
+        keep = costs.argsort()[:max(int(cfg.auto_keep), 1)]
+        poses, costs = poses[keep], costs[keep]
+        if cfg.auto_flip:
+            flipped = bounds.clamp(flip_facing(self.model, poses))
+            poses = torch.cat([poses, flipped])
+            costs = torch.cat([costs, cost(flipped)])
+        refine = _spread(cfg.spread_angle_rad, cfg.spread_mm, poses)
         for _ in range(cfg.auto_refinements):
-            pose, _ = hpso.run(cost, best_pose, bounds, generator, spread=refine)
-            c = float(cost(pose[None])[0])
-            if c < best_cost:
-                best_pose, best_cost = pose, c
-        return best_pose, cost.evaluations
+            refined, refined_costs = hpso.run_many(cost, poses, bounds, generator, spread=refine)
+            better = refined_costs < costs
+            poses = torch.where(better[:, None], refined, poses)
+            costs = torch.where(better, refined_costs, costs)
+        best = int(costs.argmin())
+        return poses[best], cost.evaluations
 
     # ------------------------------------------------------------------ tracking
     def track_frame(self, frame, previous_pose, previous_state, t: int, sequence=None):
