@@ -37,7 +37,7 @@ def test_every_field_is_documented(cls):
 
 
 #: Tracker defaults that deliberately differ from PoseCost's framework defaults.
-TRACKER_OVERRIDES = {"bidirectional_weight": 1.0, "coverage_points": 192}
+TRACKER_OVERRIDES = {"bidirectional_weight": 3.0, "coverage_points": 192}
 
 
 def test_likelihood_fields_are_pose_cost_options():

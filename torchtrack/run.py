@@ -153,7 +153,7 @@ def run(cfg: RunConfig, device: torch.device, resume: bool = False, progress: bo
     model = BodyModel(shape).to(device=device, dtype=dtype)
     optimiser = make_optimiser_for(cfg, sequence, dtype)
     tracker = Tracker(model, sequence.cameras, optimiser, config=cfg.tracker, likelihood=cfg.likelihood,
-                      observe_config=cfg.observe)
+                      observe_config=cfg.observe, motion_std=sequence.pose_std)
     resolved = to_dict(cfg)
     resolved["data"] = data
     writer = RunWriter(cfg.out, resolved, resume=resume)

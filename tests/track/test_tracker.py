@@ -154,7 +154,7 @@ def test_lost_frame_keeps_the_pose_and_tracking_continues(blank_middle):
     assert torch.equal(lost.joints, first.joints)
     check_result(after)
     assert after.evaluations == opt.budget                    # searched again, from the kept pose
-    assert after.cost < 1.0                                   # every other golden pose costs > 1
+    assert after.edge + after.silhouette < 1.0               # every other golden pose costs > 1
 
 
 def test_never_seen_frame_reports_nan_then_initialises(blank_middle):
@@ -188,3 +188,30 @@ def test_generator_depends_on_seed_and_frame(brown):
     assert not torch.equal(draw(tracker.generator(3)), draw(tracker.generator(4)))
     other = make_tracker(brown, pf(), seed=5)
     assert not torch.equal(draw(tracker.generator(3)), draw(other.generator(3)))
+
+
+def test_later_frames_search_within_motion_std_windows(brown, blank_middle, brown_observation):
+    std = default_std(torch.float32) * 0.5
+    seen = []
+
+    class Spy:
+        def run(self, cost, mean, bounds, generator, spread=None, previous=None):
+            seen.append((mean, bounds))
+            return mean, None
+
+    tracker = make_tracker(brown, Spy(), init="given", track_window_std=4.0, track_window_mm=50.0,
+                           track_window_rad=0.15)
+    tracker.__init__(tracker.model, brown.cameras, Spy(), config=tracker.config, motion_std=std)
+    reuse_observation(tracker, brown_observation)
+    tracker.track(blank_middle, [0, 2])
+    (mean, bounds), = seen
+    cap = torch.full((31,), 0.15)
+    cap[3:6] = 50.0
+    half = torch.minimum(4.0 * std, cap)
+    lo, hi = tracker.bounds.lower, tracker.bounds.upper
+    assert torch.allclose(bounds.lower, torch.maximum(lo, mean - half))
+    assert torch.allclose(bounds.upper, torch.minimum(hi, mean + half))
+    assert float(bounds.upper[3] - bounds.lower[3]) == pytest.approx(100.0)          # capped in mm
+    assert float(bounds.upper[14] - bounds.lower[14]) == pytest.approx(8 * float(std[14]), rel=1e-5)
+    with pytest.raises(ValueError, match="motion_std"):
+        Tracker(tracker.model, brown.cameras, Spy(), motion_std=torch.zeros(31))

@@ -71,7 +71,7 @@ def _recovery(spec: RunSpec, device: torch.device) -> dict:
     shape = sequence.body_shape if sequence.body_shape is not None else BodyShape.default()
     model = BodyModel(shape).to(device=device, dtype=dtype)
     tracker = Tracker(model, sequence.cameras, make_optimiser_for(cfg, sequence, dtype), config=cfg.tracker,
-                      likelihood=cfg.likelihood, observe_config=cfg.observe)
+                      likelihood=cfg.likelihood, observe_config=cfg.observe, motion_std=sequence.pose_std)
     writer = RunWriter(cfg.out, resolved_config(spec))
 
     class Capture:

@@ -13,7 +13,7 @@ from dataclasses import dataclass, fields, replace
 
 import torch
 
-from torchtrack.body import BodyModel, canonical_pose, default_limits
+from torchtrack.body import BodyModel, canonical_pose, default_limits, default_std
 from torchtrack.body.dofs import NUM_DOFS, TRANSLATION_DOFS
 from torchtrack.body.pose import ANKLE_HEIGHT_MM
 from torchtrack.cameras import Cameras
@@ -29,12 +29,13 @@ INIT_MODES = ("auto", "canonical", "given")
 class LikelihoodConfig:
     """Options of :class:`~torchtrack.likelihood.PoseCost` (see there).
 
-    The defaults are the framework's likelihood plus the two-way silhouette term (weight 1):
+    The defaults are the framework's likelihood plus the two-way silhouette term (weight 3):
     with the framework's one-way term alone a limb hidden inside the torso's silhouette scores
-    as well as the right one, and the arms drift into the torso within a few dozen frames
-    (measured on the DeepMimic walk, HPSO, 40 frames at 60 Hz: 104 mm mean joint error with the
-    one-way term, 42 mm with the two-way term). ``bidirectional_weight=0`` is the framework's
-    likelihood exactly.
+    as well as the right one, and the arms drift into the torso within a few dozen frames.
+    Measured on the rendered DeepMimic walk (HPSO from the given pose, 30 frames at 60 Hz, 4
+    views 640x480): 77.7 mm mean joint error at weight 1, 44.9 mm at 2, 44.5 mm at 3; PF and APF
+    gain too (kick, Setup A: PF 43.1 -> 35.6 mm, APF 41.0 -> 36.6 mm from weight 1 to 3).
+    ``bidirectional_weight=0`` is the framework's likelihood exactly.
     """
 
     edge_step: float = 5.0
@@ -43,7 +44,7 @@ class LikelihoodConfig:
     lookup: str = "nearest"
     reject_invalid: bool = True
     invalid_penalty: float = 10.0
-    bidirectional_weight: float = 1.0
+    bidirectional_weight: float = 3.0
     coverage_points: int = 192
     render_tau: float = 2.0
     limit_weight: float = 0.0
@@ -86,15 +87,15 @@ class TrackerConfig:
         auto_refinements: HPSO passes around every candidate after that.
         translation_window_mm: half-width of the translation bounds around the located centre
             on the first frame.
-        track_window_mm: half-width of the translation bounds around the previous frame's
-            position on every later frame. PSO's inertia starts at w = 2, so a swarm first flies
-            out to its bounds: with the whole room as bounds it lands where the body leaves the
-            images and the few samples still inside cost nothing.
-        track_window_rad: half-width of the angle bounds around the previous frame's angles
-            (within the anatomical limits) on every later frame; the same for every optimiser.
-            Far above the motion between frames (~0.1 rad at 60 Hz), it keeps each frame's
-            search local, so that a swarm's first, inertia-driven sweep cannot carry a limb into
-            a wrong pose that the one-way silhouette term scores as well as the right one.
+        track_window_std: on every later frame each DOF is searched within the previous
+            frame's value +- this many motion standard deviations (the per-DOF std the filters
+            diffuse with: the sequence's ``pose_std``, else :func:`default_std`), within the
+            anatomical limits; the same for every optimiser. PSO's inertia starts at w = 2, so a
+            swarm first flies out to its bounds: with the whole room as bounds it lands where
+            the body leaves the images, and with every angle free by the same amount the weakly
+            seen DOFs (clavicles, pelvis tilt) wander off. 6 std is far above the motion between
+            frames at 30-60 Hz (e.g. 0.6 rad for a limb, 180 mm for the root).
+        track_window_mm, track_window_rad: caps of those half-widths for translations and angles.
         lost_min_pixels, lost_min_views: a frame with fewer views showing at least that much
             foreground is marked lost (last pose kept); the person is re-found when back.
     """
@@ -112,6 +113,7 @@ class TrackerConfig:
     auto_flip: bool = True
     auto_refinements: int = 2
     translation_window_mm: float = 500.0
+    track_window_std: float = 6.0
     track_window_mm: float = 300.0
     track_window_rad: float = 0.6
     lost_min_pixels: int = 200
@@ -177,11 +179,14 @@ class Tracker:
         likelihood: :class:`LikelihoodConfig`.
         observe_config: :class:`ObserveConfig`.
         limits: ([31] lower, [31] upper) search limits; default the model's anatomical limits.
+        motion_std: [31] per-DOF std of the motion between frames (rad, mm), which sizes each
+            frame's search window (``TrackerConfig.track_window_std``); default
+            :func:`~torchtrack.body.default_std`. Pass the sequence's ``pose_std`` where it has one.
     """
 
     def __init__(self, model: BodyModel, cameras: Cameras, optimiser, *,
                  config: TrackerConfig = TrackerConfig(), likelihood: LikelihoodConfig = LikelihoodConfig(),
-                 observe_config: ObserveConfig = ObserveConfig(), limits=None):
+                 observe_config: ObserveConfig = ObserveConfig(), limits=None, motion_std=None):
         self.model = model
         self.dtype, self.device = model.dtype, model.device
         self.cameras = cameras.to(device=self.device, dtype=self.dtype)
@@ -192,6 +197,14 @@ class Tracker:
         lo, hi = default_limits(self.dtype, self.device) if limits is None else limits
         self.bounds = Bounds(torch.as_tensor(lo, dtype=self.dtype, device=self.device),
                              torch.as_tensor(hi, dtype=self.dtype, device=self.device))
+        std = default_std(self.dtype, self.device) if motion_std is None else motion_std
+        std = torch.as_tensor(std, dtype=self.dtype, device=self.device)
+        if std.shape != (NUM_DOFS,) or not bool((std > 0).all()):
+            raise ValueError(f"expected motion_std [{NUM_DOFS}] > 0, got {tuple(std.shape)}")
+        cap = torch.full_like(std, float(config.track_window_rad))
+        cap[list(TRANSLATION_DOFS)] = float(config.track_window_mm)
+        #: [31] half-width of every later frame's search window around the previous pose.
+        self.track_window = torch.minimum(std * float(config.track_window_std), cap)
         self.background = None
 
     # ------------------------------------------------------------------ helpers
@@ -250,20 +263,20 @@ class Tracker:
         t = torch.stack([c[0], c[1], c.new_tensor(z)])
         return canonical_pose(shape, heading=heading, translation=t, dtype=self.dtype, device=self.device)
 
-    def _window_bounds(self, centre: torch.Tensor, window: float | None = None,
-                       pose: torch.Tensor | None = None, angle_window: float | None = None) -> Bounds:
-        """The search limits with the translation narrowed to ``centre`` +- ``window`` mm and,
-        when ``pose`` is given, every angle to ``pose`` +- ``angle_window`` rad."""
+    def _window_bounds(self, centre: torch.Tensor) -> Bounds:
+        """The first frame's limits: translation narrowed to ``centre`` +- the translation window."""
         lo, hi = self.bounds.lower.clone(), self.bounds.upper.clone()
-        if pose is not None and angle_window is not None:
-            lo = torch.maximum(lo, pose - angle_window)
-            hi = torch.minimum(hi, pose + angle_window)
-            lo, hi = torch.minimum(lo, hi), torch.maximum(lo, hi)
-        w = self.config.translation_window_mm if window is None else window
+        w = self.config.translation_window_mm
         idx = list(TRANSLATION_DOFS)
         lo[idx] = torch.maximum(self.bounds.lower[idx], centre - w)
         hi[idx] = torch.minimum(self.bounds.upper[idx], centre + w)
         return Bounds(lo, hi)
+
+    def tracking_bounds(self, previous_pose: torch.Tensor) -> Bounds:
+        """A later frame's limits: ``previous_pose +- track_window`` within the anatomical limits."""
+        lo = torch.maximum(self.bounds.lower, previous_pose - self.track_window)
+        hi = torch.minimum(self.bounds.upper, previous_pose + self.track_window)
+        return Bounds(torch.minimum(lo, hi), torch.maximum(lo, hi))
 
     def initialise(self, observation, location: PersonLocation, generator, sequence=None):
         """First-frame pose and the evaluations it spent: ``(pose [31], evaluations)``."""
@@ -344,8 +357,7 @@ class Tracker:
         else:
             cost = CountingCost(self.cost(observation))
             spread = _spread(self.config.spread_angle_rad, self.config.spread_mm, previous_pose)
-            bounds = self._window_bounds(previous_pose[3:6], self.config.track_window_mm,
-                                         previous_pose, self.config.track_window_rad)
+            bounds = self.tracking_bounds(previous_pose)
             pose, state = self.optimiser.run(cost, previous_pose, bounds, generator,
                                              spread=spread, previous=previous_state)
             evaluations = cost.evaluations
