@@ -129,14 +129,16 @@ def test_canonical_init_runs(brown, brown_observation, small_init):
 
 
 def test_auto_init_runs(brown, brown_observation, small_init):
-    """Two heading hypotheses, the best one kept, its flip added, one refinement of both."""
+    """Two heading hypotheses, the best one kept, its flip added, one refinement, arm presets."""
     tracker = make_tracker(brown, pf(), init="auto", auto_headings=2, auto_keep=1, auto_refinements=1, seed=2)
     reuse_observation(tracker, brown_observation)
     (r,) = tracker.track(brown)
     check_result(r)
     assert not r.lost
-    # 2 searches + their 2 final costs, the flip's cost, 2 refinements + their 2 final costs
-    assert r.evaluations == 2 * small_init + 2 + 1 + 2 * small_init + 2
+    # 2 heading searches + their 2 final costs, the flip's cost, 2 refinements (+2), the two
+    # best with each of the 4 arm presets (8 searches, +8), a last pass around the two best (+2)
+    assert r.evaluations == (2 * small_init + 2) + 1 + (2 * small_init + 2) + (8 * small_init + 8) \
+        + (2 * small_init + 2)
     location = tracker.locate(SimpleNamespace(foreground=brown[0].masks))
     _inside_window(tracker, r, location, tracker.config.translation_window_mm)
 

@@ -50,3 +50,31 @@ def canonical_pose(shape: BodyShape | None = None, heading: float | torch.Tensor
     pose[..., 23] = math.pi / 2
     pose[..., 24] = math.pi
     return pose
+
+
+#: Arm configurations from which the first frame's search starts (both arms, mirror images):
+#: framework DOF index -> value over :func:`canonical_pose`'s arms. Left arm 16-19 and right
+#: arm 22-25 (shoulder x, y, z, elbow): ``down`` hangs at the sides, ``bent`` keeps the
+#: upper arms down with the forearms forward, ``guard`` has the upper arms forward-down and
+#: the hands in front of the chest, ``side`` holds the arms out sideways, ``up`` above the head.
+ARM_PRESETS: dict[str, dict[int, float]] = {
+    "down": {},
+    "bent": {19: -1.6, 25: -1.6},
+    "guard": {17: -math.pi / 2 - 0.5, 23: math.pi / 2 + 0.5, 19: -2.0, 25: -2.0},
+    "side": {16: math.pi / 2, 22: math.pi / 2},
+    "up": {17: -1.5 * math.pi + 0.1, 23: 1.5 * math.pi - 0.1},
+}
+
+
+def with_arms(poses: torch.Tensor, preset: str) -> torch.Tensor:
+    """``poses`` [..., 31] with both arms' shoulder and elbow DOFs (16-19, 22-25) set to
+    :data:`ARM_PRESETS` ``[preset]`` (a copy; clavicles and everything else kept)."""
+    if preset not in ARM_PRESETS:
+        raise ValueError(f"unknown arm preset {preset!r}; expected one of {sorted(ARM_PRESETS)}")
+    out = poses.clone()
+    for i, v in {**_CANONICAL_ARMS, **ARM_PRESETS[preset]}.items():
+        out[..., i] = v
+    return out
+
+
+_CANONICAL_ARMS = {16: 0.2, 17: -math.pi / 2, 18: 0.0, 19: 0.0, 22: 0.2, 23: math.pi / 2, 24: math.pi, 25: 0.0}

@@ -84,7 +84,9 @@ class TrackerConfig:
         auto_bidirectional_weight: weight of the two-way silhouette term during ``auto``.
         auto_keep: heading hypotheses kept after the first search.
         auto_flip: also try each kept hypothesis's front/back kinematic flip.
-        auto_refinements: HPSO passes around every candidate after that.
+        auto_arms: names of :data:`~torchtrack.body.pose.ARM_PRESETS` tried as arm starts for
+            every candidate (besides its arms as found); empty: none.
+        auto_refinements: HPSO passes around every kept candidate and flip.
         translation_window_mm: half-width of the translation bounds around the located centre
             on the first frame.
         track_window_std: on every later frame each DOF is searched within the previous
@@ -111,6 +113,7 @@ class TrackerConfig:
     auto_bidirectional_weight: float = 1.0
     auto_keep: int = 3
     auto_flip: bool = True
+    auto_arms: tuple[str, ...] = ("bent", "guard", "side", "up")
     auto_refinements: int = 2
     translation_window_mm: float = 500.0
     track_window_std: float = 6.0
@@ -120,8 +123,12 @@ class TrackerConfig:
     lost_min_views: int = 2
 
     def __post_init__(self):
+        from torchtrack.body.pose import ARM_PRESETS
         if self.init not in INIT_MODES:
             raise ValueError(f"init must be one of {list(INIT_MODES)}, got {self.init!r}")
+        unknown = [a for a in self.auto_arms if a not in ARM_PRESETS]
+        if unknown:
+            raise ValueError(f"auto_arms: unknown arm presets {unknown}; expected names of {sorted(ARM_PRESETS)}")
 
 
 @dataclass(frozen=True)
@@ -296,18 +303,26 @@ class Tracker:
         return self._auto(observation, location, bounds, generator)
 
     def _auto(self, observation, location, bounds, generator):
-        """Self-initialisation: heading hypotheses, their front/back flips, refinement.
+        """Self-initialisation: headings, front/back flips, arm hypotheses, refinement.
 
         1. ``auto_headings`` canonical starts evenly spaced in heading at the located centre,
-           searched by HPSO at once (:meth:`HPSO.run_many`), with the two-way silhouette term and
-           a wide shoulder spread (an arm may be raised).
+           searched by HPSO at once (:meth:`HPSO.run_many`) with the two-way silhouette term
+           (weight ``auto_bidirectional_weight``) and a wide shoulder spread.
         2. The ``auto_keep`` best and, with ``auto_flip``, their front/back kinematic flips
            (:func:`~torchtrack.body.fit.flip_facing`): the cone model's silhouettes barely tell
-           front from back, so each surviving hypothesis is also tried facing the other way.
-        3. ``auto_refinements`` HPSO passes around each candidate with the tracking spread; the
-           lowest cost wins.
+           front from back, so each surviving hypothesis is also tried facing the other way;
+           ``auto_refinements`` HPSO passes around each (costs after one pass are too noisy to
+           drop the wrong-facing ones early: on the golden Brown frame one pass picked the
+           wrong facing for 2 of 4 seeds, two passes for none).
+        3. The two best, with their arms reset to every :data:`ARM_PRESETS` of ``auto_arms``
+           (bent, guard, sideways, up): an HPSO pass from each, so that an arm far from the body
+           (raised, bent in front) is reached from a start near it; one more pass around the
+           two best of all. The lowest cost wins.
+        A pass never makes a hypothesis worse (its start is kept when the search did not beat it).
+        Every pass runs its hypotheses' swarms in the same cost calls.
         """
         from torchtrack.body.fit import flip_facing
+        from torchtrack.body.pose import with_arms
 
         cfg = self.config
         cost = CountingCost(self.cost(observation, bidirectional_weight=cfg.auto_bidirectional_weight))
@@ -316,20 +331,32 @@ class Tracker:
         spread[2] = math.pi / k
         spread[[16, 17, 18, 22, 23, 24]] = cfg.auto_arm_spread_rad
         hpso = HPSO()
+
+        def improve(poses, costs, spread):   # one HPSO pass from each; keep what got better
+            found, found_costs = hpso.run_many(cost, poses, bounds, generator, spread=spread)
+            better = found_costs < costs
+            return torch.where(better[:, None], found, poses), torch.where(better, found_costs, costs)
+
         starts = torch.stack([self.start_pose(location, heading=2 * math.pi * h / k - math.pi) for h in range(k)])
         poses, costs = hpso.run_many(cost, starts, bounds, generator, spread=spread)
         keep = costs.argsort()[:max(int(cfg.auto_keep), 1)]
         poses, costs = poses[keep], costs[keep]
         if cfg.auto_flip:
             flipped = bounds.clamp(flip_facing(self.model, poses))
-            poses = torch.cat([poses, flipped])
-            costs = torch.cat([costs, cost(flipped)])
+            poses, costs = torch.cat([poses, flipped]), torch.cat([costs, cost(flipped)])
         refine = _spread(cfg.spread_angle_rad, cfg.spread_mm, poses)
         for _ in range(cfg.auto_refinements):
-            refined, refined_costs = hpso.run_many(cost, poses, bounds, generator, spread=refine)
-            better = refined_costs < costs
-            poses = torch.where(better[:, None], refined, poses)
-            costs = torch.where(better, refined_costs, costs)
+            poses, costs = improve(poses, costs, refine)
+        if cfg.auto_arms:
+            top = costs.argsort()[:2]
+            poses, costs = poses[top], costs[top]
+            armed = torch.cat([bounds.clamp(with_arms(poses, a)) for a in cfg.auto_arms])
+            arm_spread = refine.clone()
+            arm_spread[[16, 17, 18, 19, 22, 23, 24, 25]] = cfg.init_spread_angle_rad
+            found, found_costs = hpso.run_many(cost, armed, bounds, generator, spread=arm_spread)
+            poses, costs = torch.cat([poses, found]), torch.cat([costs, found_costs])
+            top = costs.argsort()[:2]
+            poses, costs = improve(poses[top], costs[top], refine)
         best = int(costs.argmin())
         return poses[best], cost.evaluations
 
