@@ -1,6 +1,8 @@
 # The built-in demo (`python -m torchtrack.run` with no --data): render 20 frames of the
-# built-in walk with the 4-camera default rig at 320x240, initialise automatically and track
-# with the paper's HPSO. Equivalent to the defaults; spelled out as a starting point.
+# built-in walk with the 4-camera default rig at 320x240 and track them with the paper's HPSO,
+# starting from the rendered sequence's initial pose (demo.init; `--init auto` on the command
+# line makes the demo initialise itself instead). Equivalent to the defaults; spelled out as a
+# starting point.
 algo: hpso
 optim:
   particles: 10
@@ -8,7 +10,6 @@ optim:
 out: runs/demo
 overlays: 3
 tracker:
-  init: auto
   seed: 0
 demo:
   motion: builtin:walk
@@ -17,3 +18,4 @@ demo:
   size: [320, 240]
   seed: 0
   cache: ~/.cache/torchtrack/demo
+  init: given

@@ -233,3 +233,33 @@ def test_urdf_is_text_with_all_dofs():
     text = urdf_from_shape(BodyShape.default())
     for name in DOF_NAMES:
         assert f'joint name="{name}"' in text
+
+
+def test_arm_presets_place_the_hands_where_named():
+    from torchtrack.body.pose import ARM_PRESETS, with_arms
+    from torchtrack.body import default_limits
+    model = BodyModel().double()
+    base = canonical_pose(heading=0.0)          # faces +x, left is +y, up is +z
+    poses = torch.stack([with_arms(base, name) for name in ARM_PRESETS])
+    lo, hi = default_limits()
+    assert bool(((poses >= lo) & (poses <= hi)).all())
+    J = model(poses).joints
+    sh = {"l": J[:, JOINT_NAMES.index("l_shoulder")], "r": J[:, JOINT_NAMES.index("r_shoulder")]}
+    wr = {"l": J[:, JOINT_NAMES.index("l_wrist")], "r": J[:, JOINT_NAMES.index("r_wrist")]}
+    row = {name: i for i, name in enumerate(ARM_PRESETS)}
+    for side, outward in (("l", 1.0), ("r", -1.0)):
+        d = wr[side] - sh[side]                                 # [P, 3] wrist from shoulder
+        assert float(d[row["down"], 2]) < -400                  # hanging
+        assert float(d[row["bent"], 0]) > 200                   # forearm forward
+        assert float(d[row["guard"], 0]) > 200 and float(d[row["guard"], 2]) > -150   # hand at the chest
+        assert float(d[row["side"], 1]) * outward > 400         # out sideways
+        assert float(d[row["up"], 2]) > 400                     # above the head
+    assert torch.equal(with_arms(poses, "down"), with_arms(base, "down").expand_as(poses))
+    with pytest.raises(ValueError, match="unknown arm preset"):
+        with_arms(base, "wave")
+
+
+def test_tracker_config_rejects_unknown_arm_presets():
+    from torchtrack.track import TrackerConfig
+    with pytest.raises(ValueError, match="auto_arms"):
+        TrackerConfig(auto_arms=("up", "wave"))
