@@ -3,6 +3,7 @@
 Usage:
     python scripts/bench_tracking.py [--data SEQ] [--cache DIR] [--tracked 3] [--size 640x480]
         [--threads 2] [--devices cpu,cuda] [--setups hpso_sequential,hpso_parallel,apf_a,pf_a]
+        [--bidirectional-weight W] [--compile]
 
 Without ``--data`` the first ``1 + tracked`` frames of ``builtin:walk`` are rendered once
 (4 views, ``--size``, 5 empty-scene plates) into ``--cache`` and reused. Each setup is read from
@@ -26,6 +27,7 @@ repeats: on a loaded host the median mostly measures thread contention), and
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 import statistics
 import sys
 import time
@@ -148,14 +150,22 @@ def emit(name: str, value) -> None:
     print(f"{name}={value:.6g}" if isinstance(value, float) else f"{name}={value}", flush=True)
 
 
+def likelihood_config(compile_geometry: bool, bidirectional_weight: float | None) -> LikelihoodConfig:
+    """The tracker's default likelihood, with the geometry compiled and/or the two-way weight set."""
+    base = LikelihoodConfig(compile=compile_geometry)
+    if bidirectional_weight is None:
+        return base
+    return replace(base, bidirectional_weight=float(bidirectional_weight))
+
+
 def bench_device(seq, device: torch.device, dtype: torch.dtype, setups, tracked: int,
-                 compile_geometry: bool = False) -> None:
+                 compile_geometry: bool = False, bidirectional_weight: float | None = None) -> None:
     dev = device.type + ("_compiled" if compile_geometry else "")
     shape = seq.body_shape if seq.body_shape is not None else BodyShape.default()
     model = BodyModel(shape).to(device=device, dtype=dtype)
     clock = Clock(device)
     tracker = TimedTracker(model, seq.cameras, None, config=TrackerConfig(init="given"),
-                           likelihood=LikelihoodConfig(compile=compile_geometry))
+                           likelihood=likelihood_config(compile_geometry, bidirectional_weight))
     tracker.clock = clock
     tracker.fit_background(seq)
 
@@ -218,6 +228,9 @@ def main(argv=None) -> int:
     parser.add_argument("--devices", default=None, help="comma list (default: cpu, and cuda if present)")
     parser.add_argument("--setups", default=",".join(SETUPS), help=f"comma list of {list(SETUPS)}")
     parser.add_argument("--dtype", default="float32", choices=["float32", "float64"])
+    parser.add_argument("--bidirectional-weight", type=float, default=None,
+                        help="weight of the two-way silhouette term (default: the tracker's, "
+                             f"{LikelihoodConfig().bidirectional_weight}; 0: the framework's one-way likelihood)")
     parser.add_argument("--compile", action="store_true",
                         help="also time with the likelihood's geometry graph compiled (torch.compile)")
     args = parser.parse_args(argv)
@@ -241,14 +254,17 @@ def main(argv=None) -> int:
     emit("views", seq.num_views)
     emit("threads", torch.get_num_threads())
     emit("tracked_frames", args.tracked)
+    emit("bidirectional_weight", LikelihoodConfig().bidirectional_weight if args.bidirectional_weight is None
+         else args.bidirectional_weight)
     dtype = getattr(torch, args.dtype)
     for name in devices:
         device = torch.device(name)
         if device.type == "cuda":
             emit("cuda_device", torch.cuda.get_device_name(device).replace(" ", "_"))
-        bench_device(seq, device, dtype, setups, args.tracked)
+        bench_device(seq, device, dtype, setups, args.tracked, bidirectional_weight=args.bidirectional_weight)
         if args.compile and device.type == "cpu":
-            bench_device(seq, device, dtype, setups, args.tracked, compile_geometry=True)
+            bench_device(seq, device, dtype, setups, args.tracked, compile_geometry=True,
+                         bidirectional_weight=args.bidirectional_weight)
     return 0
 
 
