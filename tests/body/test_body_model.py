@@ -263,3 +263,23 @@ def test_tracker_config_rejects_unknown_arm_presets():
     from torchtrack.track import TrackerConfig
     with pytest.raises(ValueError, match="auto_arms"):
         TrackerConfig(auto_arms=("up", "wave"))
+
+
+def test_leg_presets_bend_the_legs_and_keep_the_feet_on_the_floor():
+    from torchtrack.body.pose import LEG_PRESETS, with_legs
+    shape = BodyShape.default(1700.0)
+    model = BodyModel(shape).double()
+    base = canonical_pose(shape, heading=0.0)
+    la, ra = JOINT_NAMES.index("l_ankle"), JOINT_NAMES.index("r_ankle")
+    floor = float(model(base[None]).joints[0, [la, ra], 2].min())
+    for name in LEG_PRESETS:
+        pose = with_legs(base, name, shape)
+        J = model(pose[None]).joints[0]
+        assert float(J[[la, ra], 2].min()) == pytest.approx(floor, abs=1.0), name   # lower foot kept
+        assert float(pose[5]) < float(base[5]) - 20.0, name                          # pelvis lowered
+    left = model(with_legs(base, "stride_left", shape)[None]).joints[0]
+    right = model(with_legs(base, "stride_right", shape)[None]).joints[0]
+    assert float(left[la, 0] - left[ra, 0]) > 200.0        # facing +x: the left foot in front
+    assert float(right[ra, 0] - right[la, 0]) > 200.0
+    with pytest.raises(ValueError, match="unknown leg preset"):
+        with_legs(base, "split", shape)

@@ -61,7 +61,7 @@ def reuse_observation(tracker: Tracker, observation) -> Tracker:
 @pytest.fixture
 def small_init(monkeypatch):
     """The first-frame search with a tiny HPSO instead of the paper's 7200 evaluations."""
-    monkeypatch.setattr(tracker_module, "HPSO", lambda: tiny_hpso())
+    monkeypatch.setattr(tracker_module, "HPSO", lambda **_: tiny_hpso())
     return tiny_hpso().budget
 
 
@@ -135,9 +135,10 @@ def test_auto_init_runs(brown, brown_observation, small_init):
     (r,) = tracker.track(brown)
     check_result(r)
     assert not r.lost
-    # 2 heading searches + their 2 final costs, the flip's cost, 2 refinements (+2), the two
-    # best with each of the 4 arm presets (8 searches, +8), a last pass around the two best (+2)
-    assert r.evaluations == (2 * small_init + 2) + 1 + (2 * small_init + 2) + (8 * small_init + 8) \
+    # 2 headings x (straight legs + 2 leg presets) searches + their 6 final costs, the flip's
+    # cost, 2 refinements (+2), the two best with each of the 4 arm presets (8 searches, +8),
+    # a last pass around the two best (+2)
+    assert r.evaluations == (6 * small_init + 6) + 1 + (2 * small_init + 2) + (8 * small_init + 8) \
         + (2 * small_init + 2)
     location = tracker.locate(SimpleNamespace(foreground=brown[0].masks))
     _inside_window(tracker, r, location, tracker.config.translation_window_mm)

@@ -78,3 +78,34 @@ def with_arms(poses: torch.Tensor, preset: str) -> torch.Tensor:
 
 
 _CANONICAL_ARMS = {16: 0.2, 17: -math.pi / 2, 18: 0.0, 19: 0.0, 22: 0.2, 23: math.pi / 2, 24: math.pi, 25: 0.0}
+
+
+#: Leg configurations from which the first frame's search starts: (left hip flexion, left knee,
+#: right hip flexion, right knee) in rad (DOFs 7, 9, 11, 13; knee flexion is negative). A
+#: mid-stride walk and a crouch put the pelvis lower than straight legs do, which HPSO's first
+#: (position) step, done with the legs as they are, cannot find on its own.
+LEG_PRESETS: dict[str, tuple[float, float, float, float]] = {
+    "stride_left": (0.4, -0.2, -0.3, -0.5),     # left leg forward
+    "stride_right": (-0.3, -0.5, 0.4, -0.2),    # right leg forward
+    "crouch": (0.6, -1.0, 0.6, -1.0),
+}
+
+
+def with_legs(poses: torch.Tensor, preset: str, shape: BodyShape) -> torch.Tensor:
+    """``poses`` [..., 31] with the hips' flexion and the knees set to :data:`LEG_PRESETS`
+    ``[preset]`` and the pelvis lowered by what the bent legs lose in height (lower foot kept at
+    the height of straight legs; hip abduction and twist kept). Returns a copy."""
+    if preset not in LEG_PRESETS:
+        raise ValueError(f"unknown leg preset {preset!r}; expected one of {sorted(LEG_PRESETS)}")
+    lh, lk, rh, rk = LEG_PRESETS[preset]
+    L = [float(x) for x in shape.lengths]
+
+    def height(thigh: float, calf: float, hip: float, knee: float) -> float:
+        return thigh * math.cos(hip) + calf * math.cos(hip + knee)
+
+    straight = max(L[2] + L[3], L[6] + L[7])
+    bent = max(height(L[2], L[3], lh, lk), height(L[6], L[7], rh, rk))
+    out = poses.clone()
+    out[..., 7], out[..., 9], out[..., 11], out[..., 13] = lh, lk, rh, rk
+    out[..., 5] = out[..., 5] - (straight - bent)
+    return out

@@ -85,7 +85,11 @@ class TrackerConfig:
         auto_keep: heading hypotheses kept after the first search.
         auto_flip: also try each kept hypothesis's front/back kinematic flip.
         auto_arms: names of :data:`~torchtrack.body.pose.ARM_PRESETS` tried as arm starts for
-            every candidate (besides its arms as found); empty: none.
+            the two best candidates (besides their arms as found); empty: none.
+        auto_legs: names of :data:`~torchtrack.body.pose.LEG_PRESETS` tried as leg starts of every
+            heading (besides straight legs); empty: none.
+        auto_sweep_iterations: PSO iterations a hierarchy step in the heading sweep (its inertia
+            schedule's C; 30: half the paper's 60).
         auto_refinements: HPSO passes around every kept candidate and flip.
         translation_window_mm: half-width of the translation bounds around the located centre
             on the first frame.
@@ -114,6 +118,8 @@ class TrackerConfig:
     auto_keep: int = 3
     auto_flip: bool = True
     auto_arms: tuple[str, ...] = ("bent", "guard", "side", "up")
+    auto_legs: tuple[str, ...] = ("stride_left", "stride_right")
+    auto_sweep_iterations: int = 30
     auto_refinements: int = 2
     translation_window_mm: float = 500.0
     track_window_std: float = 6.0
@@ -123,12 +129,15 @@ class TrackerConfig:
     lost_min_views: int = 2
 
     def __post_init__(self):
-        from torchtrack.body.pose import ARM_PRESETS
+        from torchtrack.body.pose import ARM_PRESETS, LEG_PRESETS
         if self.init not in INIT_MODES:
             raise ValueError(f"init must be one of {list(INIT_MODES)}, got {self.init!r}")
-        unknown = [a for a in self.auto_arms if a not in ARM_PRESETS]
-        if unknown:
-            raise ValueError(f"auto_arms: unknown arm presets {unknown}; expected names of {sorted(ARM_PRESETS)}")
+        if int(self.auto_sweep_iterations) < 1:
+            raise ValueError(f"auto_sweep_iterations: expected >= 1, got {self.auto_sweep_iterations}")
+        for name, chosen, known in (("auto_arms", self.auto_arms, ARM_PRESETS), ("auto_legs", self.auto_legs, LEG_PRESETS)):
+            unknown = [a for a in chosen if a not in known]
+            if unknown:
+                raise ValueError(f"{name}: unknown presets {unknown}; expected names of {sorted(known)}")
 
 
 @dataclass(frozen=True)
@@ -306,8 +315,11 @@ class Tracker:
         """Self-initialisation: headings, front/back flips, arm hypotheses, refinement.
 
         1. ``auto_headings`` canonical starts evenly spaced in heading at the located centre,
-           searched by HPSO at once (:meth:`HPSO.run_many`) with the two-way silhouette term
-           (weight ``auto_bidirectional_weight``) and a wide shoulder spread.
+           each also with its legs set to every :data:`LEG_PRESETS` of ``auto_legs`` (mid-stride
+           either way, the pelvis lowered to match: HPSO's first, position step cannot lower a
+           pelvis held up by straight legs), searched by HPSO with ``auto_sweep_iterations``
+           iterations a step, all at once (:meth:`HPSO.run_many`), with the two-way silhouette
+           term (weight ``auto_bidirectional_weight``) and a wide shoulder spread.
         2. The ``auto_keep`` best and, with ``auto_flip``, their front/back kinematic flips
            (:func:`~torchtrack.body.fit.flip_facing`): the cone model's silhouettes barely tell
            front from back, so each surviving hypothesis is also tried facing the other way;
@@ -318,11 +330,10 @@ class Tracker:
            (bent, guard, sideways, up): an HPSO pass from each, so that an arm far from the body
            (raised, bent in front) is reached from a start near it; one more pass around the
            two best of all. The lowest cost wins.
-        A pass never makes a hypothesis worse (its start is kept when the search did not beat it).
         Every pass runs its hypotheses' swarms in the same cost calls.
         """
         from torchtrack.body.fit import flip_facing
-        from torchtrack.body.pose import with_arms
+        from torchtrack.body.pose import with_arms, with_legs
 
         cfg = self.config
         cost = CountingCost(self.cost(observation, bidirectional_weight=cfg.auto_bidirectional_weight))
@@ -338,7 +349,9 @@ class Tracker:
             return torch.where(better[:, None], found, poses), torch.where(better, found_costs, costs)
 
         starts = torch.stack([self.start_pose(location, heading=2 * math.pi * h / k - math.pi) for h in range(k)])
-        poses, costs = hpso.run_many(cost, starts, bounds, generator, spread=spread)
+        starts = torch.cat([starts] + [with_legs(starts, leg, self.model.shape) for leg in cfg.auto_legs])
+        sweep = HPSO(inertia_c=float(cfg.auto_sweep_iterations))
+        poses, costs = sweep.run_many(cost, bounds.clamp(starts), bounds, generator, spread=spread)
         keep = costs.argsort()[:max(int(cfg.auto_keep), 1)]
         poses, costs = poses[keep], costs[keep]
         if cfg.auto_flip:
@@ -350,10 +363,10 @@ class Tracker:
         if cfg.auto_arms:
             top = costs.argsort()[:2]
             poses, costs = poses[top], costs[top]
-            armed = torch.cat([bounds.clamp(with_arms(poses, a)) for a in cfg.auto_arms])
+            armed = torch.cat([with_arms(poses, a) for a in cfg.auto_arms])
             arm_spread = refine.clone()
             arm_spread[[16, 17, 18, 19, 22, 23, 24, 25]] = cfg.init_spread_angle_rad
-            found, found_costs = hpso.run_many(cost, armed, bounds, generator, spread=arm_spread)
+            found, found_costs = hpso.run_many(cost, bounds.clamp(armed), bounds, generator, spread=arm_spread)
             poses, costs = torch.cat([poses, found]), torch.cat([costs, found_costs])
             top = costs.argsort()[:2]
             poses, costs = improve(poses[top], costs[top], refine)
