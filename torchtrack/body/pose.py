@@ -67,8 +67,8 @@ ARM_PRESETS: dict[str, dict[int, float]] = {
 
 
 def with_arms(poses: torch.Tensor, preset: str) -> torch.Tensor:
-    """``poses`` [..., 31] with both arms' shoulder and elbow DOFs (16-19, 22-25) set to
-    :data:`ARM_PRESETS` ``[preset]`` (a copy; clavicles and everything else kept)."""
+    """``poses`` [..., 31] with both arms (clavicles 14-15, 20-21 at 0; shoulders and elbows
+    16-19, 22-25) set to :data:`ARM_PRESETS` ``[preset]`` (a copy; everything else kept)."""
     if preset not in ARM_PRESETS:
         raise ValueError(f"unknown arm preset {preset!r}; expected one of {sorted(ARM_PRESETS)}")
     out = poses.clone()
@@ -77,7 +77,7 @@ def with_arms(poses: torch.Tensor, preset: str) -> torch.Tensor:
     return out
 
 
-_CANONICAL_ARMS = {16: 0.2, 17: -math.pi / 2, 18: 0.0, 19: 0.0, 22: 0.2, 23: math.pi / 2, 24: math.pi, 25: 0.0}
+_CANONICAL_ARMS = {14: 0.0, 15: 0.0, 20: 0.0, 21: 0.0, 16: 0.2, 17: -math.pi / 2, 18: 0.0, 19: 0.0, 22: 0.2, 23: math.pi / 2, 24: math.pi, 25: 0.0}
 
 
 #: Leg configurations from which the first frame's search starts: (left hip flexion, left knee,

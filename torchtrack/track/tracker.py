@@ -81,7 +81,9 @@ class TrackerConfig:
         init_heading_std_rad: heading std of ``canonical`` (whole circle: heading unknown).
         auto_headings: heading hypotheses of ``auto`` (evenly spaced).
         auto_arm_spread_rad: shoulder-angle std of ``auto`` (reaches an arm above the head).
-        auto_bidirectional_weight: weight of the two-way silhouette term during ``auto``.
+        auto_bidirectional_weight: weight of the two-way silhouette term during ``auto`` (3, as
+            in tracking: at weight 1 a wrong arm that leaves the hand uncovered cost less than
+            the right one on a rendered jog, 102 mm against 29 mm at 3).
         auto_keep: heading hypotheses kept after the first search.
         auto_flip: also try each kept hypothesis's front/back kinematic flip.
         auto_arms: names of :data:`~torchtrack.body.pose.ARM_PRESETS` tried as arm starts for
@@ -114,7 +116,7 @@ class TrackerConfig:
     init_heading_std_rad: float = math.pi
     auto_headings: int = 8
     auto_arm_spread_rad: float = 1.5
-    auto_bidirectional_weight: float = 1.0
+    auto_bidirectional_weight: float = 3.0
     auto_keep: int = 3
     auto_flip: bool = True
     auto_arms: tuple[str, ...] = ("bent", "guard", "side", "up")
@@ -328,8 +330,9 @@ class Tracker:
            wrong facing for 2 of 4 seeds, two passes for none).
         3. The two best, with their arms reset to every :data:`ARM_PRESETS` of ``auto_arms``
            (bent, guard, sideways, up): an HPSO pass from each, so that an arm far from the body
-           (raised, bent in front) is reached from a start near it; one more pass around the
-           two best of all. The lowest cost wins.
+           (raised, bent in front) is reached from a start near it; then every left arm found
+           for a candidate with every right arm found for it (one cost call), and one more pass
+           around the two best of those. The lowest cost wins.
         Every pass runs its hypotheses' swarms in the same cost calls.
         """
         from torchtrack.body.fit import flip_facing
@@ -366,8 +369,14 @@ class Tracker:
             armed = torch.cat([with_arms(poses, a) for a in cfg.auto_arms])
             arm_spread = refine.clone()
             arm_spread[[16, 17, 18, 19, 22, 23, 24, 25]] = cfg.init_spread_angle_rad
-            found, found_costs = hpso.run_many(cost, bounds.clamp(armed), bounds, generator, spread=arm_spread)
-            poses, costs = torch.cat([poses, found]), torch.cat([costs, found_costs])
+            found, _ = hpso.run_many(cost, bounds.clamp(armed), bounds, generator, spread=arm_spread)
+            # every left arm with every right arm of the same candidate: [A, 2, 31] -> [A * A * 2, 31]
+            variants = torch.cat([poses, found]).reshape(len(cfg.auto_arms) + 1, poses.shape[0], -1)
+            right = list(range(20, 26))
+            mixed = variants[:, None].repeat(1, variants.shape[0], 1, 1)
+            mixed[..., right] = variants[None, :, :, right]
+            poses = mixed.reshape(-1, poses.shape[-1])
+            costs = cost(poses)
             top = costs.argsort()[:2]
             poses, costs = improve(poses[top], costs[top], refine)
         best = int(costs.argmin())
