@@ -18,7 +18,6 @@ import argparse
 import math
 import statistics
 import time
-import typing
 from dataclasses import replace
 from pathlib import Path
 
@@ -38,23 +37,19 @@ def main() -> None:
     torch.set_num_threads(args.threads)
 
     from torchtrack.body import BodyModel, BodyShape
-    from torchtrack.config import ConfigError, _coerce
+    from torchtrack.config import ConfigError, merge, parse_setting
     from torchtrack.data import load_sequence
     from torchtrack.optim import make_optimiser
     from torchtrack.track import Tracker, TrackerConfig
 
     seq = load_sequence(args.data)
     model = BodyModel(seq.body_shape if seq.body_shape is not None else BodyShape.default()).float()
-    cfg = TrackerConfig(init="auto")
-    types = typing.get_type_hints(TrackerConfig)
-    for item in args.set:
-        key, _, value = item.partition("=")
-        if key not in types:
-            raise SystemExit(f"unknown TrackerConfig field {key!r}; valid: {sorted(types)}")
-        try:
-            cfg = replace(cfg, **{key: _coerce(value, types[key], key)})
-        except ConfigError as err:
-            raise SystemExit(str(err)) from None
+    try:
+        cfg = TrackerConfig(init="auto")
+        for item in args.set:
+            cfg = merge(cfg, parse_setting(item), "tracker")
+    except ConfigError as err:
+        raise SystemExit(str(err)) from None
     oracle = Path(args.data) / "ground_truth" / "oracle_poses.npy"
     if oracle.exists():
         ref_pose = torch.as_tensor(np.load(oracle))[args.frame].float()

@@ -53,16 +53,22 @@ def test_trapezoids_golden(scene, dtype):
     assert np.abs(traps.double().numpy() - lk["traps"]).max() < tol
 
 
-def test_end_to_end_golden(scene, dtype):
-    lk, obs, cams, shape = scene
-    cost = PoseCost(BodyModel(shape).to(dtype=dtype), cams, obs)
-    terms = cost.terms(torch.tensor(lk["poses"], dtype=dtype))
+def check_golden_terms(terms, lk, dtype) -> None:
+    """The framework's edge/silhouette means, sample counts and validity of the 61 golden poses."""
     e_tol, s_tol, n_tol = END_TO_END[dtype]
     assert np.abs(terms.edge.double().numpy() - lk["edge_mean"]).max() < e_tol
     assert np.abs(terms.silhouette.double().numpy() - lk["sil_mean"]).max() < s_tol
     assert np.abs(terms.edge_count.numpy() - lk["n_edge_samples"]).max() <= n_tol
     assert np.abs(terms.silhouette_count.numpy() - lk["n_sil_samples"]).max() <= n_tol
     assert np.array_equal(terms.valid.numpy(), lk["valid"])
+
+
+def test_end_to_end_golden(scene, dtype):
+    lk, obs, cams, shape = scene
+    cost = PoseCost(BodyModel(shape).to(dtype=dtype), cams, obs)
+    terms = cost.terms(torch.tensor(lk["poses"], dtype=dtype))
+    check_golden_terms(terms, lk, dtype)
+    e_tol, s_tol, _ = END_TO_END[dtype]
     # the framework's log-likelihood: -cost where valid
     ll = np.where(terms.valid.numpy(), -(terms.edge + terms.silhouette).double().numpy(), -1e10)
     assert np.abs(ll - lk["log_likelihood"]).max() < 2 * max(e_tol, s_tol) + 1e-12

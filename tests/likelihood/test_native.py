@@ -10,7 +10,7 @@ import torch
 from torchtrack.body import BodyModel
 from torchtrack.likelihood import PoseCost, native
 
-from test_likelihood import END_TO_END, scene  # noqa: F401  (fixture)
+from test_likelihood import check_golden_terms, scene  # noqa: F401  (fixture)
 
 needs_cpp = pytest.mark.skipif(not native.available(), reason="no working C++ compiler")
 
@@ -96,12 +96,7 @@ def test_compiled_end_to_end_golden(scene, backend):
     terms = cost.terms(torch.tensor(lk["poses"], dtype=dtype))
     assert time.perf_counter() - t0 < 120
     assert cost._geometry is not cost._geometry_tensors           # compiled, no eager fallback
-    e_tol, s_tol, n_tol = END_TO_END[dtype]
-    assert np.abs(terms.edge.double().numpy() - lk["edge_mean"]).max() < e_tol
-    assert np.abs(terms.silhouette.double().numpy() - lk["sil_mean"]).max() < s_tol
-    assert np.abs(terms.edge_count.numpy() - lk["n_edge_samples"]).max() <= n_tol
-    assert np.abs(terms.silhouette_count.numpy() - lk["n_sil_samples"]).max() <= n_tol
-    assert np.array_equal(terms.valid.numpy(), lk["valid"])
+    check_golden_terms(terms, lk, dtype)
     assert int(torch.argmin(terms.total)) == 60
 
 

@@ -591,7 +591,7 @@ def fit_pose(shape: BodyShape | BodyModel, joints, *, init=None, method: str = "
 
 #: ``joints[..., MIRROR_JOINTS, :]`` swaps the left and right joints of :data:`JOINT_NAMES`.
 MIRROR_JOINTS: tuple[int, ...] = tuple(
-    JOINT_NAMES.index(n.replace("l_", "#").replace("r_", "l_").replace("#", "r_")) for n in JOINT_NAMES)
+    JOINT_NAMES.index({"l_": "r_", "r_": "l_"}.get(n[:2], n[:2]) + n[2:]) for n in JOINT_NAMES)
 
 
 def flip_facing(model: BodyModel, poses: torch.Tensor) -> torch.Tensor:

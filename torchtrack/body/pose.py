@@ -66,18 +66,20 @@ ARM_PRESETS: dict[str, dict[int, float]] = {
 }
 
 
+#: The DOFs of both arms: clavicles (14-15, 20-21), shoulders and elbows (16-19, 22-25).
+ARM_DOFS: tuple[int, ...] = tuple(range(14, 26))
+
+
 def with_arms(poses: torch.Tensor, preset: str) -> torch.Tensor:
-    """``poses`` [..., 31] with both arms (clavicles 14-15, 20-21 at 0; shoulders and elbows
-    16-19, 22-25) set to :data:`ARM_PRESETS` ``[preset]`` (a copy; everything else kept)."""
+    """``poses`` [..., 31] with both arms (:data:`ARM_DOFS`) set to :func:`canonical_pose`'s
+    and then to :data:`ARM_PRESETS` ``[preset]`` (a copy; everything else kept)."""
     if preset not in ARM_PRESETS:
         raise ValueError(f"unknown arm preset {preset!r}; expected one of {sorted(ARM_PRESETS)}")
     out = poses.clone()
-    for i, v in {**_CANONICAL_ARMS, **ARM_PRESETS[preset]}.items():
+    out[..., list(ARM_DOFS)] = canonical_pose(dtype=poses.dtype, device=poses.device)[list(ARM_DOFS)]
+    for i, v in ARM_PRESETS[preset].items():
         out[..., i] = v
     return out
-
-
-_CANONICAL_ARMS = {14: 0.0, 15: 0.0, 20: 0.0, 21: 0.0, 16: 0.2, 17: -math.pi / 2, 18: 0.0, 19: 0.0, 22: 0.2, 23: math.pi / 2, 24: math.pi, 25: 0.0}
 
 
 #: Leg configurations from which the first frame's search starts: (left hip flexion, left knee,

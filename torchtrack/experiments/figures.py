@@ -16,6 +16,21 @@ def _plt():
     return plt
 
 
+def _finish(plt, fig, ax, out: Path, name: str, xlabel: str, ylabel: str, title: str,
+            legend_size: int = 8, grid: bool = True) -> str:
+    """Label, lay out, write ``out / name`` (100 dpi) and close the figure; returns ``name``."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    if grid:
+        ax.grid(alpha=0.3)
+    ax.legend(fontsize=legend_size)
+    fig.tight_layout()
+    fig.savefig(out / name, dpi=100)
+    plt.close(fig)
+    return name
+
+
 def _mean_series(runs: list[dict]) -> tuple[np.ndarray, np.ndarray]:
     """Frame indices [T] and the error [T] averaged over the runs (trials)."""
     by = {}
@@ -52,16 +67,9 @@ def figure3(results: dict, out: Path) -> list[str]:
                 continue
             if oracle is not None:
                 ax.axhline(oracle, color="k", ls=":", lw=1, label="oracle floor")
-            ax.set_xlabel(f"frame (of the {info['fps']:g} Hz sequence)")
-            ax.set_ylabel("mean joint error (mm)")
-            ax.set_title(f"{motion}, {hz} Hz, Setup {setup}")
-            ax.grid(alpha=0.3)
-            ax.legend(fontsize=8)
-            fig.tight_layout()
-            name = f"figure3_{motion}_{hz}hz.png"
-            fig.savefig(out / name, dpi=100)
-            plt.close(fig)
-            files.append(name)
+            files.append(_finish(plt, fig, ax, out, f"figure3_{motion}_{hz}hz.png",
+                                 f"frame (of the {info['fps']:g} Hz sequence)", "mean joint error (mm)",
+                                 f"{motion}, {hz} Hz, Setup {setup}"))
     return files
 
 
@@ -75,15 +83,8 @@ def recovery_figure(results: dict, out: Path) -> list[str]:
         line, = ax.plot(rec["index"], rec["error_mm"], lw=1.5, label=f"{r['motion']} {NAMES[r['algo']]} thrown")
         ax.plot(ref["index"], ref["error_mm"], lw=1, ls="--", color=line.get_color())
         ax.axvline(r["perturb_frame"] + 0.5, color="grey", lw=0.8)
-    ax.set_xlabel("frame")
-    ax.set_ylabel("mean joint error (mm)")
-    ax.set_title("recovery (dashed: undisturbed)")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(out / "recovery.png", dpi=100)
-    plt.close(fig)
-    return ["recovery.png"]
+    return [_finish(plt, fig, ax, out, "recovery.png", "frame", "mean joint error (mm)",
+                    "recovery (dashed: undisturbed)", legend_size=7)]
 
 
 def autoinit_figure(results: dict, out: Path) -> list[str]:
@@ -94,14 +95,8 @@ def autoinit_figure(results: dict, out: Path) -> list[str]:
     fig, ax = plt.subplots(figsize=(6.4, 3.0))
     ax.hist(errors, bins=min(20, max(5, len(errors))), color="tab:blue", alpha=0.8)
     ax.axvline(AUTO_INIT_THRESHOLD_MM, color="k", ls=":", lw=1, label=f"{AUTO_INIT_THRESHOLD_MM:g} mm")
-    ax.set_xlabel("first-frame mean joint error (mm)")
-    ax.set_ylabel("cases")
-    ax.set_title("automatic initialisation")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out / "autoinit.png", dpi=100)
-    plt.close(fig)
-    return ["autoinit.png"]
+    return [_finish(plt, fig, ax, out, "autoinit.png", "first-frame mean joint error (mm)", "cases",
+                    "automatic initialisation", grid=False)]
 
 
 def all_figures(results: dict, out: Path) -> list[str]:

@@ -268,8 +268,9 @@ class Tracker:
                              min_pixels=self.config.lost_min_pixels, min_views=self.config.lost_min_views)
 
     # ------------------------------------------------------------------ init
-    def start_pose(self, location: PersonLocation, heading: float = 0.0) -> torch.Tensor:
-        """[31] canonical pose at the located person (pelvis height from the hull's bottom)."""
+    def start_pose(self, location: PersonLocation, heading: float | torch.Tensor = 0.0) -> torch.Tensor:
+        """[31] canonical pose at the located person (pelvis height from the hull's bottom);
+        [K, 31] for K headings."""
         shape = self.model.shape
         leg = float(max(shape.lengths[2] + shape.lengths[3], shape.lengths[6] + shape.lengths[7]))
         stature = leg + float(shape.lengths[0] + shape.lengths[17]) + ANKLE_HEIGHT_MM
@@ -336,7 +337,7 @@ class Tracker:
         Every pass runs its hypotheses' swarms in the same cost calls.
         """
         from torchtrack.body.fit import flip_facing
-        from torchtrack.body.pose import with_arms, with_legs
+        from torchtrack.body.pose import ARM_DOFS, with_arms, with_legs
 
         cfg = self.config
         cost = CountingCost(self.cost(observation, bidirectional_weight=cfg.auto_bidirectional_weight))
@@ -351,7 +352,8 @@ class Tracker:
             better = found_costs < costs
             return torch.where(better[:, None], found, poses), torch.where(better, found_costs, costs)
 
-        starts = torch.stack([self.start_pose(location, heading=2 * math.pi * h / k - math.pi) for h in range(k)])
+        headings = torch.tensor([2 * math.pi * h / k - math.pi for h in range(k)], dtype=self.dtype, device=self.device)
+        starts = self.start_pose(location, heading=headings)                  # [K, 31]
         starts = torch.cat([starts] + [with_legs(starts, leg, self.model.shape) for leg in cfg.auto_legs])
         sweep = HPSO(inertia_c=float(cfg.auto_sweep_iterations))
         poses, costs = sweep.run_many(cost, bounds.clamp(starts), bounds, generator, spread=spread)
@@ -372,7 +374,7 @@ class Tracker:
             found, _ = hpso.run_many(cost, bounds.clamp(armed), bounds, generator, spread=arm_spread)
             # every left arm with every right arm of the same candidate: [A, 2, 31] -> [A * A * 2, 31]
             variants = torch.cat([poses, found]).reshape(len(cfg.auto_arms) + 1, poses.shape[0], -1)
-            right = list(range(20, 26))
+            right = list(ARM_DOFS[len(ARM_DOFS) // 2:])                       # the right arm's DOFs
             mixed = variants[:, None].repeat(1, variants.shape[0], 1, 1)
             mixed[..., right] = variants[None, :, :, right]
             poses = mixed.reshape(-1, poses.shape[-1])
