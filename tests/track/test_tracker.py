@@ -14,9 +14,10 @@ import torch
 
 import torchtrack.track.tracker as tracker_module
 from shared_data import shared_path
-from torchtrack.body import BodyModel, default_std
+from torchtrack.body import BodyModel, canonical_pose, default_std
 from torchtrack.data import SequenceWriter, load_sequence
 from torchtrack.optim import HPSO, make_optimiser
+from torchtrack.track.locate import PersonLocation
 from torchtrack.track.tracker import FrameResult, Tracker, TrackerConfig
 
 GOLDEN_EDGE = 0.410337566          # golden/README.md: likelihood.npz, pose 60 (the true pose)
@@ -142,6 +143,63 @@ def test_auto_init_runs(brown, brown_observation, small_init):
         + 50 + (2 * small_init + 2)
     location = tracker.locate(SimpleNamespace(foreground=brown[0].masks))
     _inside_window(tracker, r, location, tracker.config.translation_window_mm)
+
+
+def test_facing_is_the_heading_direction(brown):
+    tracker = make_tracker(brown, pf())
+    headings = torch.tensor([0.0, math.pi / 2, math.pi, -2.0])
+    poses = canonical_pose(tracker.model.shape, heading=headings)
+    expected = torch.stack([headings.cos(), headings.sin()], dim=1)
+    torch.testing.assert_close(tracker.facing(poses), expected, atol=1e-5, rtol=0)
+
+
+class _Walk:
+    """A stand-in sequence: frame i is its index; the person is located at ``centres[i]``."""
+
+    def __init__(self, centres, fps=60.0):
+        self.centres, self.fps = centres, fps
+
+    def __len__(self):
+        return len(self.centres)
+
+    def __getitem__(self, i):
+        return i
+
+
+def _motion(tracker, centres, t=0, **fps):
+    walk = _Walk([torch.tensor(c, dtype=torch.float32) for c in centres], **fps)
+    tracker.observe = lambda frame: frame
+    tracker.locate = lambda i: PersonLocation(True, walk.centres[i], 0.0, 1700.0, 100, 4)
+    return tracker.motion_direction(walk, t, tracker.locate(t))
+
+
+def test_motion_direction(brown):
+    tracker = make_tracker(brown, pf())
+    here, far = [0.0, 0.0, 900.0], [-180.0, 240.0, 900.0]      # 300 mm in 0.25 s: 1.2 m/s
+    torch.testing.assert_close(_motion(tracker, [here] * 15 + [far]), torch.tensor([-0.6, 0.8]))
+    slow = [-90.0, 120.0, 900.0]                                # 0.6 m/s: no cue
+    assert _motion(tracker, [here] * 15 + [slow]) is None
+    assert _motion(tracker, [here] * 3 + [far]) is None        # 3 frames: under 0.1 s ahead
+    torch.testing.assert_close(_motion(tracker, [here] * 7 + [far] * 9, fps=30.0), torch.tensor([-0.6, 0.8]))
+    assert _motion(tracker, [here] * 15 + [far], t=15) is None  # the last frame: nothing ahead
+    off = make_tracker(brown, pf(), auto_motion_seconds=0.0)
+    assert _motion(off, [here] * 15 + [far]) is None
+    with pytest.raises(ValueError, match="auto_motion_seconds"):
+        TrackerConfig(auto_motion_speed=-1.0)
+
+
+def test_auto_init_faces_the_motion(brown, brown_observation, small_init):
+    """Without the cue the search faces some way; told the person moves the opposite way, it
+    must return a hypothesis facing within 120 degrees of that motion."""
+    def search(motion):
+        tracker = make_tracker(brown, pf(), init="auto", auto_headings=4, auto_keep=2, auto_refinements=1, seed=3)
+        location = tracker.locate(brown_observation)
+        bounds = tracker._window_bounds(tracker.start_pose(location)[3:6])
+        pose, _ = tracker._auto(brown_observation, location, bounds, tracker.generator(0), motion=motion)
+        return tracker.facing(pose[None])[0]
+
+    backwards = -search(None)
+    assert float(search(backwards) @ backwards) > -0.5
 
 
 # ------------------------------------------------------------------ later frames

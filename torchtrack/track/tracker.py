@@ -13,7 +13,7 @@ from dataclasses import dataclass, fields, replace
 
 import torch
 
-from torchtrack.body import BodyModel, canonical_pose, default_limits, default_std
+from torchtrack.body import JOINT_NAMES, BodyModel, canonical_pose, default_limits, default_std
 from torchtrack.body.dofs import NUM_DOFS, TRANSLATION_DOFS
 from torchtrack.body.pose import ANKLE_HEIGHT_MM
 from torchtrack.cameras import Cameras
@@ -93,6 +93,14 @@ class TrackerConfig:
         auto_sweep_iterations: PSO iterations a hierarchy step in the heading sweep (its inertia
             schedule's C; 30: half the paper's 60).
         auto_refinements: HPSO passes around every kept candidate and flip.
+        auto_motion_seconds, auto_motion_speed: the direction-of-motion cue of ``auto``. The
+            cone model's silhouettes barely tell front from back, but a person who covers ground
+            walks forward: where the sequence has a frame ``auto_motion_seconds`` later (or at
+            least 0.1 s later), and the located centre moved horizontally at
+            ``auto_motion_speed`` mm/s or more by then, hypotheses facing more than 120 degrees
+            away from that motion are dropped (when any other is left). 1000 mm/s: over the
+            DeepMimic motions at 60 Hz only backflips and cartwheels move that fast against their
+            facing (spins, kicks and dances stay below it). 0 seconds: no cue.
         translation_window_mm: half-width of the translation bounds around the located centre
             on the first frame.
         track_window_std: on every later frame each DOF is searched within the previous
@@ -123,6 +131,8 @@ class TrackerConfig:
     auto_legs: tuple[str, ...] = ("stride_left", "stride_right")
     auto_sweep_iterations: int = 30
     auto_refinements: int = 2
+    auto_motion_seconds: float = 0.25
+    auto_motion_speed: float = 1000.0
     translation_window_mm: float = 500.0
     track_window_std: float = 6.0
     track_window_mm: float = 300.0
@@ -134,6 +144,9 @@ class TrackerConfig:
         from torchtrack.body.pose import ARM_PRESETS, LEG_PRESETS
         if self.init not in INIT_MODES:
             raise ValueError(f"init must be one of {list(INIT_MODES)}, got {self.init!r}")
+        if not (self.auto_motion_seconds >= 0 and self.auto_motion_speed >= 0):
+            raise ValueError(f"auto_motion_seconds, auto_motion_speed: expected >= 0, got "
+                             f"{self.auto_motion_seconds}, {self.auto_motion_speed}")
         if int(self.auto_sweep_iterations) < 1:
             raise ValueError(f"auto_sweep_iterations: expected >= 1, got {self.auto_sweep_iterations}")
         for name, chosen, known in (("auto_arms", self.auto_arms, ARM_PRESETS), ("auto_legs", self.auto_legs, LEG_PRESETS)):
@@ -297,8 +310,37 @@ class Tracker:
         hi = torch.minimum(self.bounds.upper, previous_pose + self.track_window)
         return Bounds(torch.minimum(lo, hi), torch.maximum(lo, hi))
 
-    def initialise(self, observation, location: PersonLocation, generator, sequence=None):
-        """First-frame pose and the evaluations it spent: ``(pose [31], evaluations)``."""
+    def motion_direction(self, sequence, t: int, location: PersonLocation) -> torch.Tensor | None:
+        """[2] unit horizontal direction the person moves in after frame ``t`` (located at
+        ``location``), or None: no later frame, the person not found there, or too slow (see
+        ``TrackerConfig.auto_motion_seconds`` / ``auto_motion_speed``)."""
+        cfg = self.config
+        if sequence is None or cfg.auto_motion_seconds <= 0 or not location.found:
+            return None
+        ahead = min(max(round(cfg.auto_motion_seconds * sequence.fps), 1), len(sequence) - 1 - t)
+        if ahead < 1 or ahead / sequence.fps < 0.1:
+            return None
+        later = self.locate(self.observe(sequence[t + ahead]))
+        if not later.found:
+            return None
+        move = (later.centre - location.centre)[:2].to(self.dtype)
+        if float(move.norm()) < cfg.auto_motion_speed * ahead / sequence.fps:
+            return None
+        return move / move.norm()
+
+    def facing(self, poses: torch.Tensor) -> torch.Tensor:
+        """[K, 2] unit horizontal forward directions of poses [K, 31] ((left hip - right hip) x up)."""
+        joints = self.model(poses.to(device=self.device, dtype=self.dtype)).joints
+        lateral = joints[:, JOINT_NAMES.index("l_hip")] - joints[:, JOINT_NAMES.index("r_hip")]
+        forward = torch.stack([lateral[:, 1], -lateral[:, 0]], dim=1)
+        return forward / forward.norm(dim=1, keepdim=True).clamp(min=1e-9)
+
+    def initialise(self, observation, location: PersonLocation, generator, sequence=None, t: int = 0):
+        """First-frame pose and the evaluations it spent: ``(pose [31], evaluations)``.
+
+        ``sequence`` and ``t`` (the frame's index in it) are needed by ``init='given'`` and by
+        the motion cue of ``init='auto'`` (:meth:`motion_direction`).
+        """
         mode = self.config.init
         if mode == "given":
             if sequence is None or sequence.initial_pose is None:
@@ -312,9 +354,10 @@ class Tracker:
             spread[2] = self.config.init_heading_std_rad
             pose, _ = HPSO().run(cost, start, bounds, generator, spread=spread)
             return pose, cost.evaluations
-        return self._auto(observation, location, bounds, generator)
+        return self._auto(observation, location, bounds, generator,
+                          motion=self.motion_direction(sequence, t, location))
 
-    def _auto(self, observation, location, bounds, generator):
+    def _auto(self, observation, location, bounds, generator, motion=None):
         """Self-initialisation: headings, front/back flips, arm hypotheses, refinement.
 
         1. ``auto_headings`` canonical starts evenly spaced in heading at the located centre,
@@ -334,7 +377,9 @@ class Tracker:
            (raised, bent in front) is reached from a start near it; then every left arm found
            for a candidate with every right arm found for it (one cost call), and one more pass
            around the two best of those. The lowest cost wins.
-        Every pass runs its hypotheses' swarms in the same cost calls.
+        Every pass runs its hypotheses' swarms in the same cost calls. With ``motion`` ([2], see
+        :meth:`motion_direction`), every choice above (kept, two best, winner) is made among the
+        hypotheses facing within 120 degrees of it, when there are any.
         """
         from torchtrack.body.fit import flip_facing
         from torchtrack.body.pose import ARM_DOFS, with_arms, with_legs
@@ -347,6 +392,12 @@ class Tracker:
         spread[[16, 17, 18, 22, 23, 24]] = cfg.auto_arm_spread_rad
         hpso = HPSO()
 
+        def ranked(poses, costs):   # costs, with the hypotheses facing against the motion last
+            if motion is None:
+                return costs
+            against = (self.facing(poses) @ motion.to(poses)) < -0.5
+            return costs if bool(against.all()) else torch.where(against, math.inf, costs)
+
         def improve(poses, costs, spread):   # one HPSO pass from each; keep what got better
             found, found_costs = hpso.run_many(cost, poses, bounds, generator, spread=spread)
             better = found_costs < costs
@@ -357,7 +408,7 @@ class Tracker:
         starts = torch.cat([starts] + [with_legs(starts, leg, self.model.shape) for leg in cfg.auto_legs])
         sweep = HPSO(inertia_c=float(cfg.auto_sweep_iterations))
         poses, costs = sweep.run_many(cost, bounds.clamp(starts), bounds, generator, spread=spread)
-        keep = costs.argsort()[:max(int(cfg.auto_keep), 1)]
+        keep = ranked(poses, costs).argsort()[:max(int(cfg.auto_keep), 1)]
         poses, costs = poses[keep], costs[keep]
         if cfg.auto_flip:
             flipped = bounds.clamp(flip_facing(self.model, poses))
@@ -366,7 +417,7 @@ class Tracker:
         for _ in range(cfg.auto_refinements):
             poses, costs = improve(poses, costs, refine)
         if cfg.auto_arms:
-            top = costs.argsort()[:2]
+            top = ranked(poses, costs).argsort()[:2]
             poses, costs = poses[top], costs[top]
             armed = torch.cat([with_arms(poses, a) for a in cfg.auto_arms])
             arm_spread = refine.clone()
@@ -379,9 +430,9 @@ class Tracker:
             mixed[..., right] = variants[None, :, :, right]
             poses = mixed.reshape(-1, poses.shape[-1])
             costs = cost(poses)
-            top = costs.argsort()[:2]
+            top = ranked(poses, costs).argsort()[:2]
             poses, costs = improve(poses[top], costs[top], refine)
-        best = int(costs.argmin())
+        best = int(ranked(poses, costs).argmin())
         return poses[best], cost.evaluations
 
     # ------------------------------------------------------------------ tracking
@@ -403,7 +454,7 @@ class Tracker:
             if not location.found:
                 lost, pose = True, None
             else:
-                pose, evaluations = self.initialise(observation, location, generator, sequence)
+                pose, evaluations = self.initialise(observation, location, generator, sequence, t)
                 state = None
         else:
             cost = CountingCost(self.cost(observation))
