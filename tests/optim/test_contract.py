@@ -20,6 +20,7 @@ CASES = {
     "pso": lambda scale: PSO(particles=30, inertia_c=60),
     "hpso": lambda scale: HPSO(particles=5, inertia_c=10),
     "hpso_parallel": lambda scale: HPSO(particles=5, inertia_c=10, mode="parallel"),
+    "hpso_two_pass": lambda scale: HPSO(particles=5, inertia_c=5, passes=2),
     "pf": lambda scale: PF(particles=400, beta=0.5, noise_std=_noise(scale)),
     "apf": lambda scale: APF(particles=100, layers=5, noise_std=_noise(scale)),
 }

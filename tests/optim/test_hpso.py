@@ -40,6 +40,26 @@ def test_each_step_touches_only_its_group(dtype):
     assert opt.done(state)
 
 
+@pytest.mark.parametrize("mode", ["sequential", "parallel"])
+def test_passes_repeat_the_hierarchy_within_the_same_budget(mode):
+    """``passes=2`` with half the iterations: the same 7200 evaluations, every group searched
+    twice, in the hierarchy's order both times."""
+    two = HPSO(passes=2, inertia_c=30, mode=mode)
+    one = HPSO(mode=mode)
+    assert two.budget == one.budget == 7200
+    assert two.schedule == one.schedule * 2
+    mean, bounds, cost, _ = sphere_problem(torch.device("cpu"), torch.float64)
+    counting = CountingCost(cost)
+    g = torch.Generator().manual_seed(0)
+    state = two.init(mean, bounds, g)
+    while not two.done(state):
+        state = two.step(state, counting, g)
+    assert state.evaluations == counting.rows == 7200
+    assert float(cost(state.best[None])[0]) < float(cost(mean[None])[0])
+    with pytest.raises(ValueError, match="passes"):
+        HPSO(passes=0)
+
+
 def test_parallel_mode_one_call_per_iteration_for_the_branches():
     mean, bounds, cost, _ = sphere_problem(torch.device("cpu"), torch.float64)
     n, k = 10, 7

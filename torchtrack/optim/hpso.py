@@ -82,7 +82,7 @@ class HPSO(RunLoop):
 
     One ``step`` = one hierarchy stage (``iterations`` PSO iterations of its swarm(s); one cost
     call per iteration): 12 steps a frame in sequential mode, 5 in parallel mode.
-    ``budget = particles * iterations * len(groups)``; ``estimate`` = the current best pose.
+    ``budget = particles * iterations * len(groups) * passes``; ``estimate`` = the current best pose.
     ``init``'s ``previous`` is accepted for a uniform frame-to-frame interface and ignored:
     the swarms are re-sampled around ``mean`` every frame.
 
@@ -97,6 +97,9 @@ class HPSO(RunLoop):
         stages: parallel mode only: tuples of indices into ``groups``, each a stage whose
             groups are searched together; every group exactly once, disjoint DOFs within a
             stage. None: ``PARALLEL_STAGES`` (requires the default groups).
+        passes: the whole hierarchy run this many times a frame (our extension; 1: the paper).
+            With ``inertia_c`` divided by as much, the budget stays the paper's, and the position
+            and orientation are searched again after the limbs.
     """
 
     particles: int = 10
@@ -108,9 +111,11 @@ class HPSO(RunLoop):
     groups: tuple[DofGroup, ...] = HPSO_GROUPS
     mode: str = "sequential"
     stages: tuple[tuple[int, ...], ...] | None = None
+    passes: int = 1
 
     def __post_init__(self) -> None:
         check_positive_int("particles", self.particles)
+        check_positive_int("passes", self.passes)
         if not (self.c1 >= 0 and self.c2 >= 0):
             raise ValueError(f"expected c1, c2 >= 0, got {self.c1}, {self.c2}")
         inertia_weights(float(self.inertia_a), float(self.inertia_c), float(self.w_min))
@@ -126,22 +131,27 @@ class HPSO(RunLoop):
             object.__setattr__(self, "stages", stages)
         elif self.mode == "parallel" and groups != HPSO_GROUPS:
             raise ValueError("mode='parallel' with custom groups needs explicit stages")
-        flat = sorted(i for s in self.schedule for i in s)
+        flat = sorted(i for s in self.pass_schedule for i in s)
         if flat != list(range(len(groups))):
             raise ValueError(
-                f"expected stages to use every group index 0..{len(groups) - 1} once, got {self.schedule}"
+                f"expected stages to use every group index 0..{len(groups) - 1} once, got {self.pass_schedule}"
             )
-        for s in self.schedule:
+        for s in self.pass_schedule:
             dofs = [d for i in s for d in groups[i].indices]
             if len(dofs) != len(set(dofs)):
                 raise ValueError(f"expected the groups of stage {s} to have disjoint DOFs")
 
     @property
-    def schedule(self) -> tuple[tuple[int, ...], ...]:
-        """The stages actually run: one group each (sequential) or the parallel stages."""
+    def pass_schedule(self) -> tuple[tuple[int, ...], ...]:
+        """The stages of one pass: one group each (sequential) or the parallel stages."""
         if self.mode == "sequential":
             return tuple((i,) for i in range(len(self.groups)))
         return PARALLEL_STAGES if self.stages is None else self.stages
+
+    @property
+    def schedule(self) -> tuple[tuple[int, ...], ...]:
+        """The stages actually run a frame: ``pass_schedule`` repeated ``passes`` times."""
+        return self.pass_schedule * int(self.passes)
 
     @property
     def iterations(self) -> int:
@@ -150,8 +160,8 @@ class HPSO(RunLoop):
 
     @property
     def budget(self) -> int:
-        """Cost evaluations per frame: ``particles * iterations * len(groups)`` (7200)."""
-        return self.particles * self.iterations * len(self.groups)
+        """Cost evaluations per frame: ``particles * iterations * len(groups) * passes`` (7200)."""
+        return self.particles * self.iterations * len(self.groups) * int(self.passes)
 
     def init(self, mean: Tensor, bounds: Bounds, generator: torch.Generator,
              spread: Tensor | None = None, previous: Any = None) -> HPSOState:
