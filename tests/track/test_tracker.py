@@ -136,10 +136,10 @@ def test_auto_init_runs(brown, brown_observation, small_init):
     (r,) = tracker.track(brown)
     check_result(r)
     assert not r.lost
-    # 2 headings x (straight legs + 2 leg presets) searches + their 6 final costs, the flip's
+    # 2 headings x (straight legs + 3 leg presets) searches + their 8 final costs, the flip's
     # cost, 2 refinements (+2), the two best with each of the 4 arm presets (8 searches, +8),
     # every left arm with every right arm per candidate (5 x 5 x 2 costs), a last pass (+2)
-    assert r.evaluations == (6 * small_init + 6) + 1 + (2 * small_init + 2) + (8 * small_init + 8) \
+    assert r.evaluations == (8 * small_init + 8) + 1 + (2 * small_init + 2) + (8 * small_init + 8) \
         + 50 + (2 * small_init + 2)
     location = tracker.locate(SimpleNamespace(foreground=brown[0].masks))
     _inside_window(tracker, r, location, tracker.config.translation_window_mm)

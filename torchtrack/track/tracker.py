@@ -89,7 +89,8 @@ class TrackerConfig:
         auto_arms: names of :data:`~torchtrack.body.pose.ARM_PRESETS` tried as arm starts for
             the two best candidates (besides their arms as found); empty: none.
         auto_legs: names of :data:`~torchtrack.body.pose.LEG_PRESETS` tried as leg starts of every
-            heading (besides straight legs); empty: none.
+            heading (besides straight legs); empty: none. The crouch found a crouched fighting
+            stance (rendered spin-kick, frame 0: 415 -> 60 mm) that the strides did not.
         auto_sweep_iterations: PSO iterations a hierarchy step in the heading sweep (its inertia
             schedule's C; 30: half the paper's 60).
         auto_refinements: HPSO passes around every kept candidate and flip.
@@ -128,7 +129,7 @@ class TrackerConfig:
     auto_keep: int = 3
     auto_flip: bool = True
     auto_arms: tuple[str, ...] = ("bent", "guard", "side", "up")
-    auto_legs: tuple[str, ...] = ("stride_left", "stride_right")
+    auto_legs: tuple[str, ...] = ("stride_left", "stride_right", "crouch")
     auto_sweep_iterations: int = 30
     auto_refinements: int = 2
     auto_motion_seconds: float = 0.25
