@@ -5,5 +5,6 @@ optim:
   particles: 10
   inertia_a: 2.0
   inertia_c: 60
+  passes: 1
   w_min: 0.1
   mode: parallel

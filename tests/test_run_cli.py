@@ -13,6 +13,7 @@ import contextlib
 import io
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -182,3 +183,22 @@ def test_cuda_without_cuda(walk):
 def test_bad_device():
     with pytest.raises(SystemExit, match="auto, cpu or cuda"):
         run_module.main(["--device", "tpu", "--quiet"])
+
+
+def _resolved(argv):
+    return run_module.resolve_config(run_module.build_parser().parse_args(argv))
+
+
+def test_hpso_tracks_with_two_passes_unless_told_the_schedule():
+    """``--algo hpso`` alone: the paper's 12 steps twice with 30 iterations (7200 evaluations);
+    the paper's preset or any explicit schedule field is taken as given."""
+    from torchtrack.optim import HPSO
+
+    default = _resolved(["--algo", "hpso"]).optim
+    assert default == run_module.HPSO_TRACKING == {"passes": 2, "inertia_c": 30.0}
+    assert HPSO(**default).budget == HPSO().budget == 7200
+    preset = str(Path(__file__).resolve().parents[1] / "configs" / "hpso.yaml")
+    paper = _resolved(["--algo", "hpso", "--config", preset]).optim
+    assert paper["passes"] == 1 and paper["inertia_c"] == 60
+    assert _resolved(["--algo", "hpso", "--set", "optim.inertia_c=60"]).optim == {"inertia_c": 60}
+    assert _resolved(["--algo", "pf"]).optim == {}

@@ -9,6 +9,7 @@ The device is chosen here, once (``--device auto|cpu|cuda``); nothing else picks
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 import sys
 import time
 from pathlib import Path
@@ -69,6 +70,15 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+#: The schedule ``--algo hpso`` tracks with unless the config sets ``passes`` or ``inertia_c``:
+#: the paper's 12 steps and 10 particles, run twice a frame with 30 iterations a step - the
+#: paper's 7200 evaluations, with the position and orientation searched again after the limbs.
+#: The paper's own single pass of 60 iterations drifts at the pelvis (a kick: 40 mm pelvis error
+#: against 16 mm for the filters); measured in the README. ``--config configs/hpso.yaml`` runs the
+#: paper's schedule exactly.
+HPSO_TRACKING = {"passes": 2, "inertia_c": 30.0}
+
+
 def resolve_config(args) -> RunConfig:
     cfg = load_config(args.config, args.set)
     flags = {}
@@ -94,6 +104,8 @@ def resolve_config(args) -> RunConfig:
         cfg = merge(cfg, {"tracker": {"init": cfg.demo.init}})
     if cfg.algo not in ALGOS:
         raise ConfigError(f"unknown algo {cfg.algo!r}; valid: {list(ALGOS)}")
+    if cfg.algo == "hpso" and not {"passes", "inertia_c"} & set(cfg.optim):
+        cfg = replace(cfg, optim={**HPSO_TRACKING, **cfg.optim})
     if cfg.dtype not in ("float32", "float64"):
         raise ConfigError(f"dtype must be float32 or float64, got {cfg.dtype!r}")
     parse_frames(cfg.frames)

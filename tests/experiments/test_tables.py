@@ -2,6 +2,8 @@
 from __future__ import annotations
 
 import pytest
+
+from torchtrack.optim import HPSO
 import torch
 
 from torchtrack.experiments.constants import PAPER_JOINT_ERROR_MM
@@ -35,9 +37,17 @@ def test_table4_has_values_and_paper_column():
     assert "72.0 ± 20.6" in md and "oracle floor" in md
 
 
+def _two_pass_table3() -> str:
+    results = fake_results()
+    for r in results["table3"]:
+        if r["algo"] == "hpso":
+            r["budget"] = budget("A", "hpso", hpso_passes=2)
+    return table3(results).to_markdown()
+
+
 def test_table3_budgets_and_table5_paper():
     md3 = table3(fake_results()).to_markdown()
-    assert "1440 x 5" in md3 and "12 x 60 x 10" in md3 and "| A | PF | 7200 | 7200 |" in md3
+    assert "1440 x 5" in md3 and "12 x 60 x 10" in md3 and "2 x 12 x 30 x 10" in _two_pass_table3() and "| A | PF | 7200 | 7200 |" in md3
     md5 = table5(fake_results()).to_markdown()
     assert "1.500 ± 0.010" in md5 and "1.297" in md5
 
@@ -58,8 +68,12 @@ def test_table_rejects_ragged_rows():
 def test_budget_scaling():
     assert budget("A", "pf") == {"particles": 7200}
     assert budget("B", "apf", 0.1) == {"particles": 60, "layers": 5}
-    assert budget("A", "hpso", 0.1) == {"particles": 10, "inertia_c": 6.0}
+    assert budget("A", "hpso", 0.1) == {"particles": 10, "inertia_c": 6.0, "passes": 1}
     assert budget("A", "hpso", 0.001)["inertia_c"] == 1.0
+    # two passes of half the iterations: still the paper's 7200 evaluations a frame
+    two = budget("A", "hpso", hpso_passes=2)
+    assert two == {"particles": 10, "inertia_c": 30.0, "passes": 2}
+    assert HPSO(**two).budget == HPSO(**budget("A", "hpso")).budget == 7200
     assert rate_label(60.0, 2) == 30
 
 

@@ -47,6 +47,8 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--size", type=parse_size, help="WxH of the rendered benchmark")
     q.add_argument("--views", type=int)
     q.add_argument("--budget-scale", type=float, help="budgets x this (0 < s <= 1)")
+    q.add_argument("--hpso-passes", type=int, help="HPSO passes a frame, 60/passes iterations a step "
+                   "(default 2, the tracking default; 1 = the paper's schedule)")
     q.add_argument("--no-recovery", action="store_true", help="skip the recovery experiment")
     q.add_argument("--no-autoinit", action="store_true", help="skip the auto-initialisation experiment")
     q.add_argument("--autoinit-seeds", type=int)
@@ -79,7 +81,8 @@ def paper_config(args) -> PaperConfig:
         pc = dataclasses.replace(pc, **data)
     flags = {"motions": args.motions, "setups": args.setups, "algorithms": args.algorithms,
              "trials": args.trials, "frames": args.frames, "size": args.size, "views": args.views,
-             "budget_scale": args.budget_scale, "autoinit_seeds": args.autoinit_seeds,
+             "budget_scale": args.budget_scale, "hpso_passes": args.hpso_passes,
+             "autoinit_seeds": args.autoinit_seeds,
              "autoinit_starts": args.autoinit_starts, "recovery_limb": args.recovery_limb,
              "out": args.out, "data_cache": args.data_cache, "mocap": args.mocap}
     changes = {k: v for k, v in flags.items() if v is not None}

@@ -7,7 +7,8 @@ ALGORITHMS = ("pf", "apf", "hpso")
 SETUPS = ("A", "B")
 
 #: Nominal optimiser fields of each (setup, algorithm). HPSO is 7200 evaluations in both setups
-#: (12 stages x 60 iterations x 10 particles), so Setup B re-uses Setup A's HPSO runs.
+#: (12 stages x 60 iterations x 10 particles), so Setup B re-uses Setup A's HPSO runs. The sweep
+#: runs HPSO as ``PaperConfig.hpso_passes`` passes of 60 / passes iterations (same evaluations).
 BUDGETS = MappingProxyType({
     ("A", "pf"): MappingProxyType({"particles": 7200}),
     ("A", "apf"): MappingProxyType({"particles": 1440, "layers": 5}),

@@ -30,6 +30,9 @@ class PaperConfig:
         frames: frames tracked per run at every rate (the 60 Hz sequence holds steps[-1] x that).
         size, views, render_seed, background_frames: of the rendered benchmark sequences.
         budget_scale: the budgets times this (PF/APF particles, HPSO iterations); 1 = the paper.
+        hpso_passes: HPSO's hierarchy run this many times a frame with 60 / passes iterations a
+            step, the paper's 7200 evaluations (2: the tracking default of
+            ``python -m torchtrack.run``; 1: the paper's schedule exactly).
         recovery, recovery_limb, recovery_offset_mm: the recovery experiment (60 Hz, Setup A,
             trial 0): mid-sequence the limb's DOFs of the estimate are thrown that far off.
         autoinit, autoinit_seeds, autoinit_starts: the automatic-initialisation experiment:
@@ -52,6 +55,7 @@ class PaperConfig:
     render_seed: int = 0
     background_frames: int = 20
     budget_scale: float = 1.0
+    hpso_passes: int = 2
     recovery: bool = True
     recovery_limb: str = "right_upper_arm"
     recovery_offset_mm: float = RECOVERY_OFFSET_MM
@@ -74,7 +78,7 @@ class PaperConfig:
             raise ValueError(f"setups: expected some of {list(SETUPS)}, got {list(self.setups)}")
         if not self.steps or any(int(s) < 1 for s in self.steps):
             raise ValueError(f"steps: expected positive frame steps (1 = 60 Hz, 2 = 30 Hz), got {self.steps}")
-        for name in ("trials", "frames", "views", "autoinit_seeds", "autoinit_starts"):
+        for name in ("trials", "frames", "views", "autoinit_seeds", "autoinit_starts", "hpso_passes"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name}: expected at least 1, got {getattr(self, name)}")
         if not 0 < self.budget_scale <= 1:
@@ -130,11 +134,13 @@ class RunSpec:
         return Path(self.cfg.out)
 
 
-def budget(setup: str, algo: str, scale: float = 1.0) -> dict:
-    """The optimiser fields of ``algo`` in ``setup`` with the budget times ``scale``."""
+def budget(setup: str, algo: str, scale: float = 1.0, hpso_passes: int = 1) -> dict:
+    """The optimiser fields of ``algo`` in ``setup`` with the budget times ``scale``; HPSO's
+    hierarchy run ``hpso_passes`` times with as many times fewer iterations a step."""
     b = dict(BUDGETS[(setup, algo)])
     if algo == "hpso":
-        b["inertia_c"] = float(max(1, round(b["inertia_c"] * scale)))
+        b["inertia_c"] = float(max(1, round(b["inertia_c"] * scale / hpso_passes)))
+        b["passes"] = int(hpso_passes)
     else:
         b["particles"] = max(2, int(round(b["particles"] * scale)))
     return b
@@ -164,7 +170,7 @@ def plan_runs(pc: PaperConfig, sequences: dict[str, str], fps: dict[str, float],
     specs: list[RunSpec] = []
 
     def track_cfg(seq, step, algo, setup, trial, name, frames=None):
-        return merge(base, {"data": seq, "algo": algo, "optim": budget(setup, algo, pc.budget_scale),
+        return merge(base, {"data": seq, "algo": algo, "optim": budget(setup, algo, pc.budget_scale, pc.hpso_passes),
                             "frames": frames or _frames(step, pc.frames), "out": str(runs_dir / name),
                             "overlays": 0, "tracker": {"init": "given", "seed": trial}})
 

@@ -47,12 +47,20 @@ def pm(mean, std, digits: int = 1) -> str:
     return "–" if mean is None else f"{mean:.{digits}f} ± {fmt(std, digits)}"
 
 
+def _hpso_budget(b: dict) -> str:
+    """``passes x 12 steps x iterations x particles`` (iterations from the inertia schedule)."""
+    from torchtrack.optim import HPSO
+    h = HPSO(**b)
+    steps = f"{h.passes} x {len(h.groups)}" if h.passes > 1 else f"{len(h.groups)}"
+    return f"{steps} x {h.iterations} x {h.particles}"
+
+
 def table3(results: dict) -> Table:
     rows = []
     for r in results["table3"]:
         b = r["budget"]
         here = (f"{b['particles']} x {b['layers']}" if r["algo"] == "apf"
-                else f"12 x {int(b['inertia_c'])} x {b['particles']}" if r["algo"] == "hpso" else f"{b['particles']}")
+                else _hpso_budget(b) if r["algo"] == "hpso" else f"{b['particles']}")
         rows.append((r["setup"], NAMES[r["algo"]], str(r["nominal_evaluations"]), here,
                      fmt(r["evaluations_per_frame"], 0), fmt(r["seconds_per_frame"], 2),
                      fmt(r["paper_seconds_per_frame"], 0)))
