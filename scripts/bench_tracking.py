@@ -2,7 +2,7 @@
 
 Usage:
     python scripts/bench_tracking.py [--data SEQ] [--cache DIR] [--tracked 3] [--size 640x480]
-        [--threads 2] [--devices cpu,cuda] [--setups hpso_sequential,hpso_parallel,apf_a,pf_a]
+        [--threads 2] [--devices cpu,cuda] [--setups hpso_sequential,hpso_two_pass,hpso_parallel,apf_a,pf_a]
         [--bidirectional-weight W] [--compile]
 
 Without ``--data`` the first ``1 + tracked`` frames of ``builtin:walk`` are rendered once
@@ -46,6 +46,7 @@ from torchtrack.track.tracker import LikelihoodConfig, Tracker, TrackerConfig  #
 
 SETUPS = {   # name -> preset
     "hpso_sequential": "hpso.yaml",
+    "hpso_two_pass": "hpso_two_pass.yaml",
     "hpso_parallel": "hpso_parallel.yaml",
     "apf_a": "apf_setup_a.yaml",
     "pf_a": "pf_setup_a.yaml",

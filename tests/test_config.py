@@ -174,13 +174,14 @@ def test_cli_flags_override_config(tmp_path):
 
 # ------------------------------------------------------------------ presets
 PRESETS = {            # file: (optimiser class, evaluations per frame, extra checks)
-    "hpso.yaml": (HPSO, 7200, {"particles": 10, "iterations": 60, "mode": "sequential"}),
+    "hpso.yaml": (HPSO, 7200, {"particles": 10, "iterations": 60, "mode": "sequential", "passes": 1}),
+    "hpso_two_pass.yaml": (HPSO, 7200, {"particles": 10, "iterations": 30, "mode": "sequential", "passes": 2}),
     "hpso_parallel.yaml": (HPSO, 7200, {"particles": 10, "iterations": 60, "mode": "parallel"}),
     "pf_setup_a.yaml": (PF, 7200, {"particles": 7200}),
     "pf_setup_b.yaml": (PF, 3000, {"particles": 3000}),
     "apf_setup_a.yaml": (APF, 7200, {"particles": 1440, "layers": 5}),
     "apf_setup_b.yaml": (APF, 3000, {"particles": 600, "layers": 5}),
-    "demo.yaml": (HPSO, 7200, {"particles": 10}),
+    "demo.yaml": (HPSO, 7200, {"particles": 10, "passes": 2}),
 }
 
 
