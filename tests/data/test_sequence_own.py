@@ -246,3 +246,17 @@ def test_views_stored_as_videos(tmp_path):
     for t in (2, 0, 3):  # ahead, back, ahead
         assert (seq[t].images - expected[t]).abs().max() <= 6 / 255, t
     assert (seq[1::2][1].images - expected[3]).abs().max() <= 6 / 255
+
+
+def test_frame_after_looks_past_the_slice(written):
+    path, data, _ = written
+    seq = load_sequence(path)
+    one = seq[1:2]                       # a one-frame --frames slice of the 60 Hz recording
+    frame, seconds = one.frame_after(0, 0.25)
+    assert torch.equal(frame.images, data["images"][T - 1]) and torch.equal(frame.masks, data["masks"][T - 1])
+    assert seconds == pytest.approx((T - 2) / 60)             # capped at the recording's last frame
+    frame, seconds = seq[::2].frame_after(0, 1 / 30)           # 30 Hz view: one of its frames ahead
+    assert torch.equal(frame.images, data["images"][2]) and seconds == pytest.approx(2 / 60)
+    frame, seconds = seq.frame_after(0, 0.0)                   # at least one frame ahead
+    assert torch.equal(frame.images, data["images"][1]) and seconds == pytest.approx(1 / 60)
+    assert seq.frame_after(T - 1, 0.25) is None and seq[-1:].frame_after(0, 0.25) is None

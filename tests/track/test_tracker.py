@@ -159,11 +159,9 @@ class _Walk:
     def __init__(self, centres, fps=60.0):
         self.centres, self.fps = centres, fps
 
-    def __len__(self):
-        return len(self.centres)
-
-    def __getitem__(self, i):
-        return i
+    def frame_after(self, t, seconds):      # as Sequence.frame_after on a whole recording
+        ahead = min(max(round(seconds * self.fps), 1), len(self.centres) - 1 - t)
+        return (t + ahead, ahead / self.fps) if ahead >= 1 else None
 
 
 def _motion(tracker, centres, t=0, **fps):

@@ -216,6 +216,21 @@ class Sequence:
         masks = self._masks.read_float(source) if self._masks is not None else None
         return Frame(images=images, masks=masks, index=t if t >= 0 else t + len(self))
 
+    def frame_after(self, t: int, seconds: float) -> "tuple[Frame, float] | None":
+        """The source frame about ``seconds`` after frame t, looking past the end of this view
+        (a ``--frames`` slice) into the recording if need be: ``(frame, seconds between them)``,
+        at least one source frame ahead and at most the recording's last; None where frame t is
+        the recording's last. Used to see which way a person moves before tracking starts."""
+        source = self._source_index(t)
+        step = self.frame_numbers.step if self._frames is not None else 1
+        rate = self.fps * step                                  # the recording's own rate
+        ahead = min(max(round(seconds * rate), 1), len(self._images) - 1 - source)
+        if ahead < 1:
+            return None
+        images = self._images.read_float(source + ahead)
+        masks = self._masks.read_float(source + ahead) if self._masks is not None else None
+        return Frame(images=images, masks=masks, index=(t if t >= 0 else t + len(self)) + ahead // step), ahead / rate
+
     def ground_truth_masks(self, t: int) -> torch.Tensor | None:
         """True foreground masks of frame t: [V, 1, H, W] float32 in [0, 1], or None."""
         if self._gt_masks is None:

@@ -313,19 +313,21 @@ class Tracker:
 
     def motion_direction(self, sequence, t: int, location: PersonLocation) -> torch.Tensor | None:
         """[2] unit horizontal direction the person moves in after frame ``t`` (located at
-        ``location``), or None: no later frame, the person not found there, or too slow (see
-        ``TrackerConfig.auto_motion_seconds`` / ``auto_motion_speed``)."""
+        ``location``), or None: no later frame in the recording (:meth:`Sequence.frame_after`:
+        it looks past a ``--frames`` slice), less than 0.1 s ahead, the person not found there,
+        or too slow (see ``TrackerConfig.auto_motion_seconds`` / ``auto_motion_speed``)."""
         cfg = self.config
         if sequence is None or cfg.auto_motion_seconds <= 0 or not location.found:
             return None
-        ahead = min(max(round(cfg.auto_motion_seconds * sequence.fps), 1), len(sequence) - 1 - t)
-        if ahead < 1 or ahead / sequence.fps < 0.1:
+        ahead = sequence.frame_after(t, cfg.auto_motion_seconds)
+        if ahead is None or ahead[1] < 0.1:
             return None
-        later = self.locate(self.observe(sequence[t + ahead]))
+        frame, seconds = ahead
+        later = self.locate(self.observe(frame))
         if not later.found:
             return None
         move = (later.centre - location.centre)[:2].to(self.dtype)
-        if float(move.norm()) < cfg.auto_motion_speed * ahead / sequence.fps:
+        if float(move.norm()) < cfg.auto_motion_speed * seconds:
             return None
         return move / move.norm()
 
