@@ -37,6 +37,8 @@ def test_sweep_writes_every_table_and_figure(swept):
     assert all(r["mean"] is not None and r["mean"] > r["oracle_mm"] for r in saved["table4"])
     evals = {r["algo"]: r["evaluations_per_frame"] for r in saved["table3"]}
     assert evals == {"pf": 72.0, "apf": 70.0, "hpso": 240.0}   # HPSO: 2 passes x 12 steps x 1 iteration x 10
+    hpso = next(r for r in saved["table3"] if r["algo"] == "hpso")
+    assert hpso["budget"]["passes"] == pc.hpso_passes == 2 and "2 x 12 x 1 x 10" in md
     assert len(saved["recovery"]) == 3 and all(abs(r["displacement_mm"] - 200.0) < 10 for r in saved["recovery"])
     assert (out / "figures" / "figure3_walk_60hz.png").stat().st_size > 1000
 

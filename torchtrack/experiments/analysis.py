@@ -85,7 +85,7 @@ def build_results(pc: PaperConfig, data: SweepData, specs: list[RunSpec], metric
             rs = [r for r in track.values() if r["algo"] == algo and r["setup"] == use]
             table3.append({
                 "setup": setup, "algo": algo, "nominal_evaluations": NOMINAL_EVALUATIONS[(setup, algo)],
-                "budget": budget(setup, algo, pc.budget_scale),
+                "budget": budget(setup, algo, pc.budget_scale, pc.hpso_passes),
                 "evaluations_per_frame": _stats([r["summary"].get("evaluations_per_frame") for r in rs])["mean"],
                 "seconds_per_frame": _stats([r["summary"].get("seconds_per_frame") for r in rs])["mean"],
                 "paper_seconds_per_frame": PAPER_HPSO_SECONDS if algo == "hpso" else None,
