@@ -190,14 +190,16 @@ def test_auto_init_faces_the_motion(brown, brown_observation, small_init):
     """Without the cue the search faces some way; told the person moves the opposite way, it
     must return a hypothesis facing within 120 degrees of that motion."""
     def search(motion):
-        tracker = make_tracker(brown, pf(), init="auto", auto_headings=4, auto_keep=2, auto_refinements=1, seed=3)
+        tracker = make_tracker(brown, pf(), init="auto", auto_headings=2, auto_keep=2, auto_refinements=1, seed=3)
         location = tracker.locate(brown_observation)
         bounds = tracker._window_bounds(tracker.start_pose(location)[3:6])
-        pose, _ = tracker._auto(brown_observation, location, bounds, tracker.generator(0), motion=motion)
-        return tracker.facing(pose[None])[0]
+        pose, evaluations = tracker._auto(brown_observation, location, bounds, tracker.generator(0), motion=motion)
+        return tracker.facing(pose[None])[0], evaluations
 
-    backwards = -search(None)
-    assert float(search(backwards) @ backwards) > -0.5
+    facing, evaluations = search(None)
+    turned, fewer = search(-facing)
+    assert float(turned @ -facing) > -0.5
+    assert fewer < evaluations          # the kept hypotheses' flips facing against it are not refined
 
 
 # ------------------------------------------------------------------ later frames

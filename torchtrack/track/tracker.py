@@ -382,7 +382,8 @@ class Tracker:
            around the two best of those. The lowest cost wins.
         Every pass runs its hypotheses' swarms in the same cost calls. With ``motion`` ([2], see
         :meth:`motion_direction`), every choice above (kept, two best, winner) is made among the
-        hypotheses facing within 120 degrees of it, when there are any.
+        hypotheses facing within 120 degrees of it, when there are any, and the flips facing
+        against it are not refined.
         """
         from torchtrack.body.fit import flip_facing
         from torchtrack.body.pose import ARM_DOFS, with_arms, with_legs
@@ -416,6 +417,8 @@ class Tracker:
         if cfg.auto_flip:
             flipped = bounds.clamp(flip_facing(self.model, poses))
             poses, costs = torch.cat([poses, flipped]), torch.cat([costs, cost(flipped)])
+            keep = torch.isfinite(ranked(poses, costs))   # flips against the motion: not refined
+            poses, costs = poses[keep], costs[keep]
         refine = _spread(cfg.spread_angle_rad, cfg.spread_mm, poses)
         for _ in range(cfg.auto_refinements):
             poses, costs = improve(poses, costs, refine)
