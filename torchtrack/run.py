@@ -17,6 +17,7 @@ from pathlib import Path
 import torch
 
 from torchtrack.config import ConfigError, RunConfig, load_config, merge, to_dict
+from torchtrack.optim.hpso import HPSO_TRACKING
 
 ALGOS = ("hpso", "apf", "pf", "pso")
 
@@ -70,15 +71,6 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-#: The schedule ``--algo hpso`` tracks with unless the config sets ``passes`` or ``inertia_c``:
-#: the paper's 12 steps and 10 particles, run twice a frame with 30 iterations a step - the
-#: paper's 7200 evaluations, with the position and orientation searched again after the limbs.
-#: The paper's own single pass of 60 iterations drifts at the pelvis (a kick: 40 mm pelvis error
-#: against 16 mm for the filters); measured in the README. ``--config configs/hpso.yaml`` runs the
-#: paper's schedule exactly.
-HPSO_TRACKING = {"passes": 2, "inertia_c": 30.0}
-
-
 def resolve_config(args) -> RunConfig:
     cfg = load_config(args.config, args.set)
     flags = {}
@@ -104,7 +96,7 @@ def resolve_config(args) -> RunConfig:
         cfg = merge(cfg, {"tracker": {"init": cfg.demo.init}})
     if cfg.algo not in ALGOS:
         raise ConfigError(f"unknown algo {cfg.algo!r}; valid: {list(ALGOS)}")
-    if cfg.algo == "hpso" and not {"passes", "inertia_c"} & set(cfg.optim):
+    if cfg.algo == "hpso" and not {"passes", "inertia_c"} & set(cfg.optim):   # HPSO_TRACKING's schedule
         cfg = replace(cfg, optim={**HPSO_TRACKING, **cfg.optim})
     if cfg.dtype not in ("float32", "float64"):
         raise ConfigError(f"dtype must be float32 or float64, got {cfg.dtype!r}")

@@ -211,10 +211,12 @@ class Sequence:
     def frame(self, t: int) -> Frame:
         """Frame t: images [V, C, H, W] float32 in [0, 1], masks [V, 1, H, W] or None, on the
         CPU."""
-        source = self._source_index(t)
+        return self._read(self._source_index(t), t if t >= 0 else t + len(self))
+
+    def _read(self, source: int, index: int) -> Frame:
         images = self._images.read_float(source)
         masks = self._masks.read_float(source) if self._masks is not None else None
-        return Frame(images=images, masks=masks, index=t if t >= 0 else t + len(self))
+        return Frame(images=images, masks=masks, index=index)
 
     def frame_after(self, t: int, seconds: float) -> "tuple[Frame, float] | None":
         """The source frame about ``seconds`` after frame t, looking past the end of this view
@@ -227,9 +229,7 @@ class Sequence:
         ahead = min(max(round(seconds * rate), 1), len(self._images) - 1 - source)
         if ahead < 1:
             return None
-        images = self._images.read_float(source + ahead)
-        masks = self._masks.read_float(source + ahead) if self._masks is not None else None
-        return Frame(images=images, masks=masks, index=(t if t >= 0 else t + len(self)) + ahead // step), ahead / rate
+        return self._read(source + ahead, (t if t >= 0 else t + len(self)) + ahead // step), ahead / rate
 
     def ground_truth_masks(self, t: int) -> torch.Tensor | None:
         """True foreground masks of frame t: [V, 1, H, W] float32 in [0, 1], or None."""

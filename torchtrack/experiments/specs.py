@@ -10,6 +10,8 @@ from pathlib import Path
 
 from torchtrack.config import RunConfig, load_config, merge
 
+from torchtrack.optim.hpso import HPSO_TRACKING
+
 from .constants import ALGORITHMS, BUDGETS, RECOVERY_OFFSET_MM, SETUPS
 
 KINDS = ("track", "recovery", "autoinit")
@@ -55,7 +57,7 @@ class PaperConfig:
     render_seed: int = 0
     background_frames: int = 20
     budget_scale: float = 1.0
-    hpso_passes: int = 2
+    hpso_passes: int = HPSO_TRACKING["passes"]
     recovery: bool = True
     recovery_limb: str = "right_upper_arm"
     recovery_offset_mm: float = RECOVERY_OFFSET_MM

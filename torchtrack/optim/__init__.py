@@ -22,7 +22,7 @@ their swarms around ``mean`` and ignore it):
 from torchtrack.optim.apf import APF, APFState, annealing_beta
 from torchtrack.optim.base import CostFn, Optimiser, default_spread
 from torchtrack.optim.bounds import Bounds
-from torchtrack.optim.hpso import HPSO, PARALLEL_STAGES, HPSOState
+from torchtrack.optim.hpso import HPSO, HPSO_TRACKING, PARALLEL_STAGES, HPSOState
 from torchtrack.optim.particles import (
     boltzmann_weights,
     diffuse,
@@ -44,7 +44,7 @@ from torchtrack.optim.pso import (
 from torchtrack.optim.registry import OPTIMISERS, make_optimiser, optimiser_fields
 
 __all__ = [
-    "APF", "APFState", "Bounds", "CostFn", "HPSO", "HPSOState", "OPTIMISERS", "Optimiser",
+    "APF", "APFState", "Bounds", "CostFn", "HPSO", "HPSO_TRACKING", "HPSOState", "OPTIMISERS", "Optimiser",
     "PARALLEL_STAGES", "PF", "PFState", "PSO", "PSOState", "annealing_beta", "boltzmann_weights",
     "default_spread", "diffuse", "global_best", "inertia_weights", "make_optimiser",
     "multinomial_resample", "optimiser_fields", "resample", "survival_rate",

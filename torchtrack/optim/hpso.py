@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from types import MappingProxyType
 from typing import Any
 
 import torch
@@ -41,6 +42,14 @@ from torchtrack.optim.pso import inertia_weights, sample_swarm, swarm_iteration
 #: 9, 11), then the lower limbs at once (lower arms and legs: steps 5, 7, 10, 12), so that no
 #: swarm searches a segment whose parent is being searched in the same stage.
 PARALLEL_STAGES: tuple[tuple[int, ...], ...] = ((0,), (1,), (2,), (3, 5, 7, 8, 10), (4, 6, 9, 11))
+
+#: The schedule torchtrack tracks with (``python -m torchtrack.run --algo hpso`` unless the config
+#: sets ``passes`` or ``inertia_c``; the experiments' ``hpso_passes``): the paper's 12 steps and 10
+#: particles run twice a frame with 30 iterations a step - the paper's 7200 evaluations, with the
+#: position and orientation searched again after the limbs. The paper's single pass of 60
+#: (``HPSO()``'s defaults) lets the pelvis trail on fast motion (a kick: 40 mm pelvis error against
+#: 16 mm for the filters; the README has the measurements).
+HPSO_TRACKING = MappingProxyType({"passes": 2, "inertia_c": 30.0})
 
 
 @dataclass(frozen=True)
