@@ -129,9 +129,11 @@ def test_canonical_init_runs(brown, brown_observation, small_init):
     _inside_window(tracker, r, location, tracker.config.translation_window_mm)
 
 
-def test_auto_init_runs(brown, brown_observation, small_init):
-    """Two heading hypotheses, the best one kept, its flip added, one refinement, arm presets."""
-    tracker = make_tracker(brown, pf(), init="auto", auto_headings=2, auto_keep=1, auto_refinements=1, seed=2)
+def test_auto_init_runs_with_hpso_refinement(brown, brown_observation, small_init):
+    """Two heading hypotheses, the best one kept, its flip added, one refinement, arm presets
+    (``auto_descent_steps=0``: the HPSO passes only)."""
+    tracker = make_tracker(brown, pf(), init="auto", auto_headings=2, auto_keep=1, auto_refinements=1,
+                           auto_descent_steps=0, seed=2)
     reuse_observation(tracker, brown_observation)
     (r,) = tracker.track(brown)
     check_result(r)
@@ -143,6 +145,49 @@ def test_auto_init_runs(brown, brown_observation, small_init):
         + 50 + (2 * small_init + 2)
     location = tracker.locate(SimpleNamespace(foreground=brown[0].masks))
     _inside_window(tracker, r, location, tracker.config.translation_window_mm)
+
+
+def test_auto_init_runs_with_descent(brown, brown_observation, small_init):
+    """The default path: the kept hypothesis and its flip descended, arm presets, and the two
+    finalists and their flips descended again; every gradient step counts as an evaluation."""
+    steps = 3
+    tracker = make_tracker(brown, pf(), init="auto", auto_headings=2, auto_keep=1, auto_descent_steps=steps, seed=2)
+    reuse_observation(tracker, brown_observation)
+    (r,) = tracker.track(brown)
+    check_result(r)
+    # the sweep (8 searches + 8 costs), the flip's cost, 2 descents (steps + 1 smooth costs
+    # each, + 2 exact), the arm presets (8 searches + 8), 5 x 5 x 2 mixed arms, 2 flips' costs,
+    # 4 descents (+ 4 exact)
+    assert r.evaluations == (8 * small_init + 8) + 1 + (2 * (steps + 1) + 2) + (8 * small_init + 8) \
+        + 50 + 2 + (4 * (steps + 1) + 4)
+    location = tracker.locate(SimpleNamespace(foreground=brown[0].masks))
+    _inside_window(tracker, r, location, tracker.config.translation_window_mm)
+    with pytest.raises(ValueError, match="auto_descent_steps"):
+        TrackerConfig(auto_descent_steps=-1)
+
+
+def test_descent_tells_front_from_back_on_the_golden_frame(brown, brown_observation):
+    """What the final choice of ``auto`` rests on: descended on the smooth likelihood, a 100 mm
+    perturbation of the reference pose returns to it, and the reference's front/back flip ends
+    at a higher exact cost than the reference."""
+    from torchtrack.body.fit import flip_facing
+    from torchtrack.optim import Descent
+
+    tracker = make_tracker(brown, pf())
+    cfg = tracker.config
+    exact = tracker.cost(brown_observation, bidirectional_weight=cfg.auto_bidirectional_weight)
+    smooth = tracker.cost(brown_observation, bidirectional_weight=cfg.auto_bidirectional_weight, lookup="bilinear")
+    ref = brown.initial_pose.float()
+    g = torch.Generator().manual_seed(0)
+    perturbed = ref + 0.1 * torch.randn(31, generator=g)
+    perturbed[3:6] = ref[3:6] + 30.0 * torch.randn(3, generator=g)
+    start = torch.stack([perturbed, flip_facing(tracker.model, ref[None])[0]])
+    error = lambda p: (tracker.model(p).joints - tracker.model(ref[None]).joints).norm(dim=-1).mean(-1)
+    assert float(error(start[:1])) > 100
+    found, _ = Descent(steps=150).run(smooth, tracker.bounds.clamp(start), tracker.bounds)
+    assert float(error(found[:1])) < 10
+    costs = exact(found)
+    assert float(costs[0]) < float(costs[1]) - 0.005
 
 
 def test_facing_is_the_heading_direction(brown):
@@ -190,7 +235,8 @@ def test_auto_init_faces_the_motion(brown, brown_observation, small_init):
     """Without the cue the search faces some way; told the person moves the opposite way, it
     must return a hypothesis facing within 120 degrees of that motion."""
     def search(motion):
-        tracker = make_tracker(brown, pf(), init="auto", auto_headings=2, auto_keep=2, auto_refinements=1, seed=3)
+        tracker = make_tracker(brown, pf(), init="auto", auto_headings=2, auto_keep=2, auto_refinements=1,
+                               auto_descent_steps=2, seed=3)
         location = tracker.locate(brown_observation)
         bounds = tracker._window_bounds(tracker.start_pose(location)[3:6])
         pose, evaluations = tracker._auto(brown_observation, location, bounds, tracker.generator(0), motion=motion)

@@ -1,4 +1,5 @@
-"""Search algorithms: PSO, hierarchical PSO, particle filter, annealed particle filter.
+"""Search algorithms: PSO, hierarchical PSO, particle filter, annealed particle filter, and a
+gradient polish (:class:`Descent`) for differentiable costs.
 
 Each optimiser is a frozen config with pure state transitions (``init``, ``step``, ``done``,
 ``estimate``, ``run``; see :mod:`torchtrack.optim.base`); the cost ``[N, D] -> [N]`` (lower is
@@ -22,6 +23,7 @@ their swarms around ``mean`` and ignore it):
 from torchtrack.optim.apf import APF, APFState, annealing_beta
 from torchtrack.optim.base import CostFn, Optimiser, default_spread
 from torchtrack.optim.bounds import Bounds
+from torchtrack.optim.descent import Descent, pose_scale
 from torchtrack.optim.hpso import HPSO, HPSO_TRACKING, PARALLEL_STAGES, HPSOState
 from torchtrack.optim.particles import (
     boltzmann_weights,
@@ -44,9 +46,9 @@ from torchtrack.optim.pso import (
 from torchtrack.optim.registry import OPTIMISERS, make_optimiser, optimiser_fields
 
 __all__ = [
-    "APF", "APFState", "Bounds", "CostFn", "HPSO", "HPSO_TRACKING", "HPSOState", "OPTIMISERS", "Optimiser",
+    "APF", "APFState", "Bounds", "CostFn", "Descent", "HPSO", "HPSO_TRACKING", "HPSOState", "OPTIMISERS", "Optimiser",
     "PARALLEL_STAGES", "PF", "PFState", "PSO", "PSOState", "annealing_beta", "boltzmann_weights",
     "default_spread", "diffuse", "global_best", "inertia_weights", "make_optimiser",
-    "multinomial_resample", "optimiser_fields", "resample", "survival_rate",
+    "multinomial_resample", "optimiser_fields", "pose_scale", "resample", "survival_rate",
     "systematic_resample", "update_personal_best", "update_position", "update_velocity",
 ]

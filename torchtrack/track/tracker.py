@@ -18,7 +18,7 @@ from torchtrack.body.dofs import NUM_DOFS, TRANSLATION_DOFS
 from torchtrack.body.pose import ANKLE_HEIGHT_MM
 from torchtrack.cameras import Cameras
 from torchtrack.likelihood import PoseCost
-from torchtrack.optim import HPSO, Bounds
+from torchtrack.optim import HPSO, Bounds, Descent
 
 from .locate import PersonLocation, locate_person
 
@@ -93,7 +93,15 @@ class TrackerConfig:
             stance (rendered spin-kick, frame 0: 415 -> 60 mm) that the strides did not.
         auto_sweep_iterations: PSO iterations a hierarchy step in the heading sweep (its inertia
             schedule's C; 30: half the paper's 60).
-        auto_refinements: HPSO passes around every kept candidate and flip.
+        auto_refinements: HPSO passes around every kept candidate and flip (only where
+            ``auto_descent_steps`` is 0).
+        auto_descent_steps: gradient steps (:class:`~torchtrack.optim.Descent`, projected Adam on
+            the same likelihood with ``lookup="bilinear"``, its smooth mode) that replace those
+            passes, and that polish the two finalists and their front/back flips before the
+            winner is chosen; 0: HPSO passes only (the previous version). On the golden Brown
+            frame the HPSO passes ended 0.05-0.1 above the reference pose's cost, so the facing
+            was chosen between unconverged hypotheses (4 of 8 seeds right); descended, the right
+            facing ends 0.01-0.02 below the wrong one.
         auto_motion_seconds, auto_motion_speed: the direction-of-motion cue of ``auto``. The
             cone model's silhouettes barely tell front from back, but a person who covers ground
             walks forward: where the sequence has a frame ``auto_motion_seconds`` later (or at
@@ -132,6 +140,7 @@ class TrackerConfig:
     auto_legs: tuple[str, ...] = ("stride_left", "stride_right", "crouch")
     auto_sweep_iterations: int = 30
     auto_refinements: int = 2
+    auto_descent_steps: int = 200
     auto_motion_seconds: float = 0.25
     auto_motion_speed: float = 1000.0
     translation_window_mm: float = 500.0
@@ -148,6 +157,8 @@ class TrackerConfig:
         if not (self.auto_motion_seconds >= 0 and self.auto_motion_speed >= 0):
             raise ValueError(f"auto_motion_seconds, auto_motion_speed: expected >= 0, got "
                              f"{self.auto_motion_seconds}, {self.auto_motion_speed}")
+        if int(self.auto_descent_steps) < 0:
+            raise ValueError(f"auto_descent_steps: expected >= 0, got {self.auto_descent_steps}")
         if int(self.auto_sweep_iterations) < 1:
             raise ValueError(f"auto_sweep_iterations: expected >= 1, got {self.auto_sweep_iterations}")
         for name, chosen, known in (("auto_arms", self.auto_arms, ARM_PRESETS), ("auto_legs", self.auto_legs, LEG_PRESETS)):
@@ -372,14 +383,16 @@ class Tracker:
         2. The ``auto_keep`` best and, with ``auto_flip``, their front/back kinematic flips
            (:func:`~torchtrack.body.fit.flip_facing`): the cone model's silhouettes barely tell
            front from back, so each surviving hypothesis is also tried facing the other way;
-           ``auto_refinements`` HPSO passes around each (costs after one pass are too noisy to
-           drop the wrong-facing ones early: on the golden Brown frame one pass picked the
-           wrong facing for 2 of 4 seeds, two passes for none).
+           each descended ``auto_descent_steps`` gradient steps on the smooth likelihood
+           (:class:`~torchtrack.optim.Descent`; with 0 steps, ``auto_refinements`` HPSO passes).
         3. The two best, with their arms reset to every :data:`ARM_PRESETS` of ``auto_arms``
            (bent, guard, sideways, up): an HPSO pass from each, so that an arm far from the body
            (raised, bent in front) is reached from a start near it; then every left arm found
-           for a candidate with every right arm found for it (one cost call), and one more pass
-           around the two best of those. The lowest cost wins.
+           for a candidate with every right arm found for it (one cost call); the two best of
+           those go on.
+        4. The two finalists and their flips, descended again (with 0 steps: one HPSO pass
+           around the finalists, no flips). The lowest exact cost wins: the cone model's front
+           and back differ in cost by 0.01-0.02 only at the bottom of their basins.
         Every pass runs its hypotheses' swarms in the same cost calls. With ``motion`` ([2], see
         :meth:`motion_direction`), every choice above (kept, two best, winner) is made among the
         hypotheses facing within 120 degrees of it, when there are any, and the flips facing
@@ -402,10 +415,22 @@ class Tracker:
             against = (self.facing(poses) @ motion.to(poses)) < -0.5
             return costs if bool(against.all()) else torch.where(against, math.inf, costs)
 
-        def improve(poses, costs, spread):   # one HPSO pass from each; keep what got better
-            found, found_costs = hpso.run_many(cost, poses, bounds, generator, spread=spread)
+        def keep_better(poses, costs, found, found_costs):
             better = found_costs < costs
             return torch.where(better[:, None], found, poses), torch.where(better, found_costs, costs)
+
+        def improve(poses, costs, spread):   # one HPSO pass from each; keep what got better
+            return keep_better(poses, costs, *hpso.run_many(cost, poses, bounds, generator, spread=spread))
+
+        steps = int(cfg.auto_descent_steps)
+        if steps:
+            smooth = CountingCost(self.cost(observation, bidirectional_weight=cfg.auto_bidirectional_weight,
+                                            lookup="bilinear"))
+            descent = Descent(steps=steps)
+
+        def descend(poses, costs):   # gradient steps on the smooth cost; keep what got better (exact cost)
+            found, _ = descent.run(smooth, poses, bounds)
+            return keep_better(poses, costs, found, cost(found))
 
         headings = torch.tensor([2 * math.pi * h / k - math.pi for h in range(k)], dtype=self.dtype, device=self.device)
         starts = self.start_pose(location, heading=headings)                  # [K, 31]
@@ -420,8 +445,11 @@ class Tracker:
             keep = torch.isfinite(ranked(poses, costs))   # flips against the motion: not refined
             poses, costs = poses[keep], costs[keep]
         refine = _spread(cfg.spread_angle_rad, cfg.spread_mm, poses)
-        for _ in range(cfg.auto_refinements):
-            poses, costs = improve(poses, costs, refine)
+        if steps:
+            poses, costs = descend(poses, costs)
+        else:
+            for _ in range(cfg.auto_refinements):
+                poses, costs = improve(poses, costs, refine)
         if cfg.auto_arms:
             top = ranked(poses, costs).argsort()[:2]
             poses, costs = poses[top], costs[top]
@@ -437,9 +465,18 @@ class Tracker:
             poses = mixed.reshape(-1, poses.shape[-1])
             costs = cost(poses)
             top = ranked(poses, costs).argsort()[:2]
-            poses, costs = improve(poses[top], costs[top], refine)
+            poses, costs = poses[top], costs[top]
+            if not steps:
+                poses, costs = improve(poses, costs, refine)
+        if steps:   # the finalists and their flips, each descended to the bottom of its basin
+            if cfg.auto_flip:
+                flipped = bounds.clamp(flip_facing(self.model, poses))
+                poses, costs = torch.cat([poses, flipped]), torch.cat([costs, cost(flipped)])
+                keep = torch.isfinite(ranked(poses, costs))
+                poses, costs = poses[keep], costs[keep]
+            poses, costs = descend(poses, costs)
         best = int(ranked(poses, costs).argmin())
-        return poses[best], cost.evaluations
+        return poses[best], cost.evaluations + (smooth.evaluations if steps else 0)
 
     # ------------------------------------------------------------------ tracking
     def track_frame(self, frame, previous_pose, previous_state, t: int, sequence=None):
