@@ -157,9 +157,9 @@ def test_auto_init_runs_with_descent(brown, brown_observation, small_init):
     check_result(r)
     # the sweep (8 searches + 8 costs), the flip's cost, 2 descents (steps + 1 smooth costs
     # each, + 2 exact), the arm presets (8 searches + 8), 5 x 5 x 2 mixed arms, 2 flips' costs,
-    # 4 descents (+ 4 exact)
+    # the 4 with their clavicles at rest (+4), 8 descents (+ 8 exact)
     assert r.evaluations == (8 * small_init + 8) + 1 + (2 * (steps + 1) + 2) + (8 * small_init + 8) \
-        + 50 + 2 + (4 * (steps + 1) + 4)
+        + 50 + 2 + 4 + (8 * (steps + 1) + 8)
     location = tracker.locate(SimpleNamespace(foreground=brown[0].masks))
     _inside_window(tracker, r, location, tracker.config.translation_window_mm)
     with pytest.raises(ValueError, match="auto_descent_steps"):

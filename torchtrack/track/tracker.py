@@ -390,16 +390,18 @@ class Tracker:
            (raised, bent in front) is reached from a start near it; then every left arm found
            for a candidate with every right arm found for it (one cost call); the two best of
            those go on.
-        4. The two finalists and their flips, descended again (with 0 steps: one HPSO pass
-           around the finalists, no flips). The lowest exact cost wins: the cone model's front
-           and back differ in cost by 0.01-0.02 only at the bottom of their basins.
+        4. The two finalists and their flips, each also with its clavicles at rest (searches
+           leave these weakly seen DOFs in shallow wrong minima: on the golden frame a left
+           arm 37 mm off that descent did not leave), descended again (with 0 steps: one HPSO
+           pass around the finalists, no flips). The lowest exact cost wins: the cone model's
+           front and back differ in cost by 0.01-0.02 only at the bottom of their basins.
         Every pass runs its hypotheses' swarms in the same cost calls. With ``motion`` ([2], see
         :meth:`motion_direction`), every choice above (kept, two best, winner) is made among the
         hypotheses facing within 120 degrees of it, when there are any, and the flips facing
         against it are not refined.
         """
         from torchtrack.body.fit import flip_facing
-        from torchtrack.body.pose import ARM_DOFS, with_arms, with_legs
+        from torchtrack.body.pose import ARM_DOFS, CLAVICLE_DOFS, with_arms, with_legs
 
         cfg = self.config
         cost = CountingCost(self.cost(observation, bidirectional_weight=cfg.auto_bidirectional_weight))
@@ -474,7 +476,10 @@ class Tracker:
                 poses, costs = torch.cat([poses, flipped]), torch.cat([costs, cost(flipped)])
                 keep = torch.isfinite(ranked(poses, costs))
                 poses, costs = poses[keep], costs[keep]
-            poses, costs = descend(poses, costs)
+            rest = poses.clone()                 # and each with its clavicles at rest
+            rest[:, list(CLAVICLE_DOFS)] = 0.0
+            rest = bounds.clamp(rest)
+            poses, costs = descend(torch.cat([poses, rest]), torch.cat([costs, cost(rest)]))
         best = int(ranked(poses, costs).argmin())
         return poses[best], cost.evaluations + (smooth.evaluations if steps else 0)
 
