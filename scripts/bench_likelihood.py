@@ -1,8 +1,8 @@
 """Speed of the likelihood `PoseCost` on a real 4-view 640x480 observation (name=value lines).
 
 Usage: python scripts/bench_likelihood.py [--sizes 10 100 1000 10000] [--threads 2]
-       [--modes eager compiled cpp cpp_compiled] [--dtype float32] [--device cpu|cuda]
-       [--synthetic]
+       [--modes eager compiled cpp cpp_compiled native] [--dtype float32] [--device cpu|cuda]
+       [--bidirectional 0 3] [--synthetic]
 
 The observation is the golden ``brown_layout`` frame (its own masks, through
 ``torchtrack.observe``), or with ``--synthetic`` the golden synthetic scene (observation.npz).
@@ -11,18 +11,21 @@ Particles are the sequence's initial pose perturbed like a tracker's search (0.1
 Lines:
 - ``evals_per_s.<device>.<mode>.N<n>``: particles evaluated per second (median call);
 - ``ms_per_call.<device>.<mode>.N<n>``: the same as milliseconds per call;
-  ``cpu_ms_per_call``: process CPU milliseconds per call (all threads together);
+  ``cpu_ms_per_call``: process CPU milliseconds per call (all threads together); with a
+  two-way term (``--bidirectional``, weight w > 0) the mode is named ``<mode>.bw<w>``;
 - ``stage_ms.<device>.N<n>.<stage>``: per-stage times in eager mode: ``fk`` (forward
   kinematics), ``trapezoids`` (outline corners + projection), ``guard_counts_torch`` (the
   torch path's guard and segment counts, i.e. the rest of sample generation),
   ``sums_torch`` (lookups and sums on the dense grids), ``sums_cpp`` (the C++ kernel: guard,
-  counts, lookups and sums), ``geometry_test``;
+  counts, lookups and sums), ``geometry_test``, ``native_cost`` (the whole cost in one C++
+  call, no two-way term);
 - ``compile_s.<device>.<mode>``: first-call (compile) time of the compiled modes;
 - ``load_1min``: the host's load average when the run started (timings are only comparable
   inside one run: compare modes as ratios).
 
 Modes: ``eager`` (torch sums, no compile), ``compiled`` (torch sums, compile=True), ``cpp``
-(C++ sums, eager geometry), ``cpp_compiled`` (C++ sums, compiled geometry graph).
+(C++ sums, eager geometry), ``cpp_compiled`` (C++ sums, compiled geometry graph), ``native``
+(the whole cost in one C++ call: ``backend="native"``, the CPU default).
 """
 from __future__ import annotations
 
@@ -31,6 +34,7 @@ import os
 import statistics
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import torch
 
@@ -42,7 +46,7 @@ from torchtrack.likelihood.trapezoids import guard_trapezoids, project_trapezoid
 
 GOLDEN = Path("/work/shared/data/golden/brown_layout")
 MODES = {"eager": ("torch", False), "compiled": ("torch", True), "cpp": ("cpp", False),
-         "cpp_compiled": ("cpp", True)}
+         "cpp_compiled": ("cpp", True), "native": ("native", False)}
 
 
 def _sync(device: torch.device) -> None:
@@ -132,6 +136,10 @@ def stage_times(cost: PoseCost, x: torch.Tensor, device) -> dict[str, float]:
         cost.backend = "cpp"
         out["sums_cpp"] = timed(lambda: cost._nearest_terms(raw, None, None, None), device)
     cost.backend = backend
+    if device.type == "cpu" and native.available() and x.dtype in (torch.float32, torch.float64):
+        whole = PoseCost(cost.model, cost._cameras_given, SimpleNamespace(
+            edges=cost.edges[:, None], foreground=cost.foreground[:, None]), backend="native")
+        out["native_cost"] = timed(lambda: native.native_cost(whole._native_pack, x), device)
     return {k: 1e3 * v for k, v in out.items()}
 
 
@@ -144,6 +152,8 @@ def main() -> None:
     parser.add_argument("--device", nargs="+", default=None, help="default: cpu, and cuda when present")
     parser.add_argument("--synthetic", action="store_true", help="a rendered frame instead of the golden one")
     parser.add_argument("--budget", type=float, default=0.5, help="seconds of repeats per measurement")
+    parser.add_argument("--bidirectional", type=float, nargs="+", default=[0.0],
+                        help="two-way term weights to measure each mode with (0: off)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     dtype = getattr(torch, args.dtype)
@@ -160,22 +170,25 @@ def main() -> None:
             base = PoseCost(model, cams, obs, backend="torch")
             for stage, ms in stage_times(base, x, device).items():
                 print(f"stage_ms.{dev}.N{n}.{stage}={ms:.4g}")
-        for mode in args.modes:
-            backend, compile_ = MODES[mode]
-            if backend == "cpp" and (device.type != "cpu" or not native.available()):
-                continue
-            cost = PoseCost(model, cams, obs, backend=backend, compile=compile_)
-            for n in args.sizes:
-                x = particles_around(pose, n)
-                if compile_:
-                    t0 = time.perf_counter()
-                    cost(x)
-                    _sync(device)
-                    print(f"compile_s.{dev}.{mode}.N{n}={time.perf_counter() - t0:.3g}")
-                sec, cpu_sec = timed(lambda: cost(x), device, args.budget, cpu=True)
-                print(f"ms_per_call.{dev}.{mode}.N{n}={1e3 * sec:.4g}")
-                print(f"cpu_ms_per_call.{dev}.{mode}.N{n}={1e3 * cpu_sec:.4g}")
-                print(f"evals_per_s.{dev}.{mode}.N{n}={n / sec:.4g}", flush=True)
+        for weight in args.bidirectional:
+            for mode in args.modes:
+                backend, compile_ = MODES[mode]
+                if backend in ("cpp", "native") and (device.type != "cpu" or not native.available()):
+                    continue
+                name = mode if weight == 0 else f"{mode}.bw{weight:g}"
+                cost = PoseCost(model, cams, obs, backend=backend, compile=compile_,
+                                bidirectional_weight=weight)
+                for n in args.sizes:
+                    x = particles_around(pose, n)
+                    if compile_:
+                        t0 = time.perf_counter()
+                        cost(x)
+                        _sync(device)
+                        print(f"compile_s.{dev}.{name}.N{n}={time.perf_counter() - t0:.3g}")
+                    sec, cpu_sec = timed(lambda: cost(x), device, args.budget, cpu=True)
+                    print(f"ms_per_call.{dev}.{name}.N{n}={1e3 * sec:.4g}")
+                    print(f"cpu_ms_per_call.{dev}.{name}.N{n}={1e3 * cpu_sec:.4g}")
+                    print(f"evals_per_s.{dev}.{name}.N{n}={n / sec:.4g}", flush=True)
     print(f"load_1min_end={os.getloadavg()[0]:.2f}")
 
 

@@ -14,12 +14,16 @@ everywhere except where a sample crosses the image border.
 
 Stages of a call: the geometry (forward kinematics, trapezoids, projection, geometry test; torch,
 optionally compiled into one graph) and the sums (a C++ kernel on CPU, fused torch tensors
-elsewhere); see :class:`PoseCost` for ``backend`` and ``compile``.
+elsewhere); on CPU (the default there) the whole cost of a batch, geometry and two-way term
+included, is one C++ call instead (:func:`.native.native_cost`: no per-operation overhead,
+which dominates at the tracker's small batches); see :class:`PoseCost` for ``backend`` and
+``compile``.
 """
 from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import torch
 from torch import nn
@@ -137,8 +141,29 @@ def foreground_points(foreground: torch.Tensor, count: int, threshold: float = 0
     return uv, (n > 0)[:, None].expand(V, count)
 
 
-#: Backends of the exact sums (``lookup="nearest"``), see :class:`PoseCost`.
-BACKENDS = ("auto", "cpp", "torch")
+#: Backends of the exact cost (``lookup="nearest"``), see :class:`PoseCost`.
+BACKENDS = ("auto", "native", "cpp", "torch")
+
+
+def _float64_body(model: BodyModel) -> dict[str, torch.Tensor]:
+    """The model's buffers in float64 (CPU), for the native kernel.
+
+    From a float64 twin built from ``model.shape`` where the model's own buffers are that
+    twin's rounded to the model's dtype (the usual case: then a float32 model's native cost
+    uses the float64 model's exact constants), else from the model's own buffers (edited
+    after construction), converted.
+    """
+    mine = {k: v.detach().cpu() for k, v in model.named_buffers()}
+    try:
+        twin = {k: v for k, v in BodyModel(model.shape).named_buffers()}
+        same = twin.keys() == mine.keys() and all(
+            twin[k].dtype == mine[k].dtype if not mine[k].is_floating_point()
+            else twin[k].shape == mine[k].shape for k in mine) and all(
+            torch.equal(twin[k].to(mine[k].dtype), mine[k]) for k in mine)
+    except Exception:  # noqa: BLE001 - any doubt: the model's own buffers
+        same = False
+    src = twin if same else mine
+    return {k: v.double() if v.is_floating_point() else v for k, v in src.items()}
 
 
 class PoseCost(nn.Module):
@@ -172,19 +197,38 @@ class PoseCost(nn.Module):
             it for long runs at a fixed N: on 2 cores it roughly halves the per-call time at
             N = 10 and cuts it by about a third at N = 1000 (``scripts/bench_likelihood.py``).
             Off by default (compile time; tests).
-        backend: how the exact sums (``lookup="nearest"``) are computed:
+        backend: how the exact cost (``lookup="nearest"``) is computed:
 
-            - ``"cpp"``: the C++ CPU kernel of :mod:`.native` (guard, segment counts, lookups
-              and sums in one pass per trapezoid over its own samples, OpenMP over particles
-              with ``torch.get_num_threads()`` threads; built once with the system's ``g++``
-              in about a second and cached); identical samples and counts, float64 sums.
-              About 15-25x faster than the torch sums. Raises if it cannot be used;
+            - ``"native"``: the whole cost in one C++ call (:func:`.native.native_cost`):
+              forward kinematics, geometry test, trapezoids and projection, guard, edge and
+              silhouette sums and the two-way term, OpenMP over particles with
+              ``torch.get_num_threads()`` threads when N >= 32 (the joint-limit term and the
+              total stay in torch). All geometry in float64 whatever the model's dtype, from
+              float64 constants packed once here (the model's tree and shape, the cameras
+              as given, the pair and outline constants, the foreground points): with a
+              float32 model the counts, validity and two-way term are the float64 torch
+              path's (on the same float32 particles), the means differ from it only by the
+              float32 maps (~1e-7); with float64 everything agrees with the torch path to
+              rounding. Changes to the model, cameras or maps after construction are not
+              seen (build a new cost). Needs a CPU float32/float64 model, ``lookup="nearest"``
+              and ``compile=False``; raises otherwise or if the kernel cannot be built.
+              Particles that require grad (with grad mode on) take the ``"cpp"`` path
+              instead, so that the differentiable optional terms (two-way, joint limits)
+              keep their gradients exactly as with ``"cpp"``;
+            - ``"cpp"``: torch geometry and the C++ CPU kernel of :mod:`.native` for the sums
+              (guard, segment counts, lookups and sums in one pass per trapezoid over its own
+              samples, OpenMP over particles with ``torch.get_num_threads()`` threads; built
+              once with the system's ``g++`` in about a second and cached); identical samples
+              and counts, float64 sums. About 15-25x faster than the torch sums. Raises if it
+              cannot be used;
             - ``"torch"``: the fused dense slot grids of :mod:`.fused` (any device);
-            - ``"auto"`` (default): ``"cpp"`` on CPU where the kernel builds, ``"torch"``
-              otherwise (CUDA, or no compiler: then with one warning).
+            - ``"auto"`` (default): ``"native"`` on CPU where the kernel builds (with
+              ``lookup="nearest"``, ``compile=False`` and a float32/float64 model),
+              otherwise ``"cpp"`` on CPU where the kernel builds, ``"torch"`` otherwise (CUDA,
+              or no compiler: then with one warning).
 
-            Gradients do not flow through either (the rounding cuts them); the bilinear mode
-            always uses torch.
+            Gradients of the edge and silhouette terms flow through none of them (the
+            rounding cuts them); the bilinear mode always uses torch.
     """
 
     def __init__(self, model: BodyModel, cameras: Cameras, observation, *, edge_step: float = 5.0,
@@ -226,13 +270,25 @@ class PoseCost(nn.Module):
         self._sil_maps = fused.error_maps(1.0 - self.foreground)
         self._edge_err = ((1.0 - self.edges) ** 2).contiguous()
         self._sil_err = (1.0 - self.foreground).contiguous()
-        if backend == "cpp" and (device.type != "cpu" or not native.available()):
-            raise RuntimeError("PoseCost: backend='cpp' needs a CPU model and a working C++ compiler "
-                               "(use backend='auto' to fall back to the torch path)")
+        if backend in ("cpp", "native") and (device.type != "cpu" or not native.available()):
+            raise RuntimeError(f"PoseCost: backend={backend!r} needs a CPU model and a working C++ "
+                               "compiler (use backend='auto' to fall back to the torch path)")
+        native_ok = dtype in (torch.float32, torch.float64) and lookup == "nearest" and not compile
+        if backend == "native" and not native_ok:
+            raise ValueError("PoseCost: backend='native' computes the whole exact cost in C++: it needs "
+                             f"lookup='nearest', compile=False and a float32/float64 model (got "
+                             f"lookup={lookup!r}, compile={compile}, {dtype}); use backend='cpp'")
         if backend == "auto":
-            backend = "cpp" if device.type == "cpu" and native.available() else "torch"
+            backend = "torch"
+            if device.type == "cpu" and native.available():
+                backend = "native" if native_ok else "cpp"
         self.backend = backend
         self.compiled = compile
+        #: the constants of the native kernel (:func:`.native.pack_cost`), packed once (the
+        #: foreground points only with a two-way term: packed on first use if its weight is set
+        #: later, from the cameras and foreground given here)
+        self._cameras_given, self._foreground_given = cameras, fg
+        self._native_pack = self._pack_native(cameras, fg) if backend == "native" else None
         self._geometry = self._geometry_tensors
         self._edge_core, self._sil_core = fused.edge_core, fused.silhouette_core
         if compile:
@@ -242,6 +298,29 @@ class PoseCost(nn.Module):
             if backend == "torch" and device.type != "cpu":
                 self._edge_core = torch.compile(fused.edge_core, dynamic=True)
                 self._sil_core = torch.compile(fused.silhouette_core, dynamic=True)
+
+    def _pack_native(self, cameras: Cameras, foreground: torch.Tensor) -> native.CostPack:
+        """Pack the native kernel's constants, all float64 (see ``backend`` in the class doc).
+
+        Args:
+            cameras: the cameras as given (converted to float64 here, not from the model's
+                dtype); foreground: the observation's [V, 1, H, W] foreground.
+        """
+        body = _float64_body(self.model)
+        shape = SimpleNamespace(radii=body["radii"], lengths=body["cone_lengths"])
+        cams = cameras.to(device="cpu", dtype=torch.float64)
+        points = valid = None
+        if self.bidirectional_weight > 0:
+            points, valid = foreground_points(foreground[:, 0].to("cpu", torch.float64), self.coverage_points)
+            # the same points for the torch path's two-way term (taken where particles need grad)
+            pts = points.to(self.foreground.dtype)
+            self._fg_points = torch.cat([pts, torch.ones_like(pts[..., :1])], -1)   # [V, M, 3]
+            self._fg_point_valid = valid
+        return native.pack_cost(body, pair_constants(shape), outline_constants(shape),
+                                (cams.centres, cams.R, cams.t, cams.K, cams.dist),
+                                self._edge_err, self._sil_err, points, valid, edge_step=self.edge_step,
+                                silhouette_step=self.silhouette_step, min_segments=self.min_segments,
+                                render_tau=self.render_tau)
 
     # --------------------------------------------------------------- stages
     def samples(self, state: BodyState) -> SampleSet:
@@ -264,7 +343,7 @@ class PoseCost(nn.Module):
         invalid = self_intersecting(state, self._pairs) if self.reject_invalid else None
         cams = self.cameras
         traps = project_trapezoids(state, self._eyes, cams.R, cams.t, cams.K, cams.dist, self._outline)
-        if self.backend == "cpp" and self.lookup == "nearest":   # the kernel guards and counts
+        if self.backend in ("cpp", "native") and self.lookup == "nearest":   # the kernel guards, counts
             return traps, None, None, None, invalid
         H, W = self.edges.shape[-2:]
         traps = guard_trapezoids(traps, H, W)
@@ -289,6 +368,8 @@ class PoseCost(nn.Module):
         """All cost terms of ``particles`` [N, 31] (framework order)."""
         particles = check_pose(particles)
         x = particles.to(self.edges.dtype)
+        if self.backend == "native" and not (x.requires_grad and torch.is_grad_enabled()):
+            return self._native_terms(x)
         traps, edge_n, rows, cols, invalid = self._run_geometry(x)
         if self.lookup == "nearest":
             edge, n_edge, sil, n_sil = self._nearest_terms(traps, edge_n, rows, cols)
@@ -312,17 +393,51 @@ class PoseCost(nn.Module):
             total = total + self.bidirectional_weight * bidir
         limit = None
         if self.limit_weight > 0:
-            scale = torch.ones_like(self.limit_lower)
-            scale[3:6] = 1e-3
-            excess = (torch.relu(self.limit_lower - x) + torch.relu(x - self.limit_upper)) * scale
-            limit = (excess ** 2).sum(1)
+            limit = self._limit_term(x)
             total = total + self.limit_weight * limit
         return CostTerms(edge, sil, valid, n_edge, n_sil, bidir, limit, total)
+
+    def _limit_term(self, x: torch.Tensor) -> torch.Tensor:
+        """[N] the joint-limit penalty of ``x`` [N, 31]: squared excess beyond the limits."""
+        scale = torch.ones_like(self.limit_lower)
+        scale[3:6] = 1e-3
+        excess = (torch.relu(self.limit_lower - x) + torch.relu(x - self.limit_upper)) * scale
+        return (excess ** 2).sum(1)
+
+    def _native_terms(self, x: torch.Tensor) -> CostTerms:
+        """:meth:`terms` with the whole exact cost in one C++ call (``backend="native"``).
+
+        Args:
+            x: [N, 31] checked particles in the model's dtype (no autograd).
+        """
+        bidirectional = self.bidirectional_weight > 0
+        pack = self._native_pack
+        if pack is None or (bidirectional and not pack.has_points):   # backend or weight set later
+            pack = self._native_pack = self._pack_native(self._cameras_given, self._foreground_given)
+        out = native.native_cost(pack, x, reject_invalid=self.reject_invalid,
+                                 bidirectional=bidirectional)               # [N, 8]
+        # one unbind rather than six slices: at N = 10 every tensor operation costs microseconds
+        edge, sil, _, n_edge, _, n_sil, invalid, bidir = out.unbind(1)     # [N] each
+        total = edge + sil
+        if self.reject_invalid:
+            valid = invalid == 0
+            total = total + self.invalid_penalty * invalid
+        else:
+            valid = torch.ones_like(edge, dtype=torch.bool)
+        if bidirectional:
+            total = total + self.bidirectional_weight * bidir
+        else:
+            bidir = None
+        limit = None
+        if self.limit_weight > 0:
+            limit = self._limit_term(x)
+            total = total + self.limit_weight * limit
+        return CostTerms(edge, sil, valid, n_edge.long(), n_sil.long(), bidir, limit, total)
 
     def _nearest_terms(self, traps, edge_n, rows, cols):
         """Exact-framework means and counts: the C++ kernel (:mod:`.native`) or the fused
         torch sums (:mod:`.fused`)."""
-        if self.backend == "cpp":
+        if self.backend in ("cpp", "native"):
             out = native.native_terms(traps, self._edge_err, self._sil_err, edge_step=self.edge_step,
                                       silhouette_step=self.silhouette_step, min_segments=self.min_segments)
             return out[:, 0], out[:, 3].long(), out[:, 1], out[:, 5].long()
