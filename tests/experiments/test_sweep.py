@@ -25,6 +25,15 @@ def test_fallback_to_builtin_motion_is_reported(tiny_data):
     assert tiny_data.oracle["walk"].shape == (tiny_data.lengths["walk"],)
 
 
+def test_cached_render_is_reused_only_for_the_same_motion_source(tiny_data):
+    """A render of the built-in walk is not taken for the mocap walk of the same name."""
+    from torchtrack.experiments.data import _complete
+    folder = Path(tiny_data.sequences["walk"])
+    assert _complete(folder, "builtin:walk")
+    assert not _complete(folder, "/data/mocap/deepmimic/humanoid3d_walk.txt")
+    assert not _complete(folder.parent / "missing", "builtin:walk")
+
+
 def test_sweep_writes_every_table_and_figure(swept):
     pc, data, results = swept
     out = Path(pc.out)

@@ -32,12 +32,16 @@ class SweepData:
     notes: tuple
 
 
-def _complete(folder: Path) -> bool:
+def _complete(folder: Path, source: str) -> bool:
+    """Whether ``folder`` holds a finished render of the motion from ``source`` (the render's
+    stored source must match: a built-in walk and the mocap walk share a folder name)."""
     import yaml
     index = folder / "sequence.yaml"
     if not index.exists():
         return False
-    return bool((yaml.safe_load(index.read_text()) or {}).get("complete"))
+    meta = yaml.safe_load(index.read_text()) or {}
+    stored = ((meta.get("metadata") or {}).get("synthetic") or {}).get("source")
+    return bool(meta.get("complete")) and stored == source
 
 
 def _oracle(folder: Path):
@@ -71,7 +75,7 @@ def _motions(pc: PaperConfig) -> tuple[list[tuple[str, object, str]], list[str]]
         motion = load_motion(path)
         if abs(motion.fps - BENCHMARK_FPS) > 1e-6:
             motion = motion.resample(BENCHMARK_FPS)
-        out.append((m, motion[: pc.render_frames], str(path)))
+        out.append((m, motion[: pc.render_frames], str(path.resolve())))
     return out, notes
 
 
@@ -101,7 +105,7 @@ def prepare_data(pc: PaperConfig, progress: bool = True) -> SweepData:
             key = (f"{name}_{BENCHMARK_FPS:g}hz_{len(motion)}f_{pc.views}v_{w}x{h}"
                    f"_s{pc.render_seed}_b{pc.background_frames}")
             folder = cache / key
-            if not _complete(folder):
+            if not _complete(folder, source):
                 if progress:
                     print(f"rendering {len(motion)} frames of {name} into {folder}", file=sys.stderr)
                 synthesize(motion, folder, views=pc.views, size=(w, h), seed=pc.render_seed,
