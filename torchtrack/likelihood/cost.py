@@ -266,9 +266,7 @@ class PoseCost(nn.Module):
         self._pairs = pair_constants(rest)
         self._outline = outline_constants(rest)
         self._eyes = self.cameras.centres
-        self._edge_maps = fused.error_maps((1.0 - self.edges) ** 2)
-        self._sil_maps = fused.error_maps(1.0 - self.foreground)
-        self._edge_err = ((1.0 - self.edges) ** 2).contiguous()
+        self._edge_err = ((1.0 - self.edges) ** 2).contiguous()          # [V, H, W]
         self._sil_err = (1.0 - self.foreground).contiguous()
         if backend in ("cpp", "native") and (device.type != "cpu" or not native.available()):
             raise RuntimeError(f"PoseCost: backend={backend!r} needs a CPU model and a working C++ "
@@ -284,6 +282,9 @@ class PoseCost(nn.Module):
                 backend = "native" if native_ok else "cpp"
         self.backend = backend
         self.compiled = compile
+        # the torch sums' padded error maps (only that backend reads them; ~12 ms each at 640x480)
+        self._edge_maps = fused.error_maps(self._edge_err) if backend == "torch" else None
+        self._sil_maps = fused.error_maps(self._sil_err) if backend == "torch" else None
         #: the constants of the native kernel (:func:`.native.pack_cost`), packed once (the
         #: foreground points only with a two-way term: packed on first use if its weight is set
         #: later, from the cameras and foreground given here)

@@ -424,7 +424,14 @@ class Tracker:
         def improve(poses, costs, spread):   # one HPSO pass from each; keep what got better
             return keep_better(poses, costs, *hpso.run_many(cost, poses, bounds, generator, spread=spread))
 
+        def with_flips(poses, costs):   # and their front/back flips, except those facing against the motion
+            flipped = bounds.clamp(flip_facing(self.model, poses))
+            poses, costs = torch.cat([poses, flipped]), torch.cat([costs, cost(flipped)])
+            keep = torch.isfinite(ranked(poses, costs))
+            return poses[keep], costs[keep]
+
         steps = int(cfg.auto_descent_steps)
+        smooth = descent = None
         if steps:
             smooth = CountingCost(self.cost(observation, bidirectional_weight=cfg.auto_bidirectional_weight,
                                             lookup="bilinear"))
@@ -442,10 +449,7 @@ class Tracker:
         keep = ranked(poses, costs).argsort()[:max(int(cfg.auto_keep), 1)]
         poses, costs = poses[keep], costs[keep]
         if cfg.auto_flip:
-            flipped = bounds.clamp(flip_facing(self.model, poses))
-            poses, costs = torch.cat([poses, flipped]), torch.cat([costs, cost(flipped)])
-            keep = torch.isfinite(ranked(poses, costs))   # flips against the motion: not refined
-            poses, costs = poses[keep], costs[keep]
+            poses, costs = with_flips(poses, costs)
         refine = _spread(cfg.spread_angle_rad, cfg.spread_mm, poses)
         if steps:
             poses, costs = descend(poses, costs)
@@ -472,16 +476,14 @@ class Tracker:
                 poses, costs = improve(poses, costs, refine)
         if steps:   # the finalists and their flips, each descended to the bottom of its basin
             if cfg.auto_flip:
-                flipped = bounds.clamp(flip_facing(self.model, poses))
-                poses, costs = torch.cat([poses, flipped]), torch.cat([costs, cost(flipped)])
-                keep = torch.isfinite(ranked(poses, costs))
-                poses, costs = poses[keep], costs[keep]
-            rest = poses.clone()                 # and each with its clavicles at rest
-            rest[:, list(CLAVICLE_DOFS)] = 0.0
+                poses, costs = with_flips(poses, costs)
+            clavicles = list(CLAVICLE_DOFS)      # and each with its clavicles at rest
+            rest = poses.clone()
+            rest[:, clavicles] = canonical_pose(dtype=poses.dtype, device=poses.device)[clavicles]
             rest = bounds.clamp(rest)
             poses, costs = descend(torch.cat([poses, rest]), torch.cat([costs, cost(rest)]))
         best = int(ranked(poses, costs).argmin())
-        return poses[best], cost.evaluations + (smooth.evaluations if steps else 0)
+        return poses[best], cost.evaluations + (smooth.evaluations if smooth is not None else 0)
 
     # ------------------------------------------------------------------ tracking
     def track_frame(self, frame, previous_pose, previous_state, t: int, sequence=None):
