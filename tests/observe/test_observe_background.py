@@ -13,6 +13,8 @@ from torchtrack.observe.background import (
     classify_foreground,
     clean_mask,
     connected_components,
+    dilate,
+    erode,
     filter_blobs,
     init_mixture,
     update_mixture,
@@ -177,6 +179,20 @@ def test_clean_mask_opening_then_closing():
     want[0, 0, 5:20, 5:20] = True
     assert torch.equal(out, want)
     assert torch.equal(clean_mask(mask, kernel_size=1), mask)
+
+
+@pytest.mark.parametrize("size", [1, 2, 3, 4, 7, 15])
+def test_dilate_erode_equal_square_pooling_of_the_replicated_map(size):
+    """The separable shifted maxima are the size x size max-pooling of the edge-replicated map."""
+    gen = torch.Generator().manual_seed(size)
+    x = torch.rand(3, 1, 23, 31, generator=gen)
+    x[1] = (x[1] > 0.8).float()
+    lo, hi = size // 2, size - 1 - size // 2
+    pool = lambda y: torch.nn.functional.max_pool2d(  # noqa: E731
+        torch.nn.functional.pad(y, (lo, hi, lo, hi), mode="replicate"), size, stride=1)
+    assert torch.equal(dilate(x, size), pool(x))
+    assert torch.equal(erode(x, size), -pool(-x))
+    assert dilate(x, size).shape == x.shape
 
 
 def test_connected_components_hand_example():

@@ -377,13 +377,24 @@ def filter_blobs(mask: torch.Tensor, min_area: int = 0, keep_largest: int | None
 
 
 def dilate(x: torch.Tensor, size: int) -> torch.Tensor:
-    """Binary/grey dilation with a square ``size`` x ``size`` element (max-pooling), [V, 1, H, W]."""
+    """Binary/grey dilation with a square ``size`` x ``size`` element, [V, 1, H, W].
+
+    The element is separable: a running maximum over ``size`` shifted rows, then columns, of the
+    edge-replicated map (the same values as ``size`` x ``size`` max-pooling of the padded map,
+    several times faster on the CPU).
+    """
     if size <= 1:
         return x
-    pad = size // 2
-    y = torch.nn.functional.max_pool2d(torch.nn.functional.pad(x, (pad, size - 1 - pad, pad, size - 1 - pad),
-                                                               mode="replicate"), size, stride=1)
-    return y
+    lo, hi = size // 2, size - 1 - size // 2
+    for dim in (-1, -2):
+        n = x.shape[dim]
+        pad = (lo, hi, 0, 0) if dim == -1 else (0, 0, lo, hi)
+        padded = torch.nn.functional.pad(x, pad, mode="replicate")
+        out = padded.narrow(dim, 0, n).clone()
+        for i in range(1, size):
+            torch.maximum(out, padded.narrow(dim, i, n), out=out)
+        x = out
+    return x
 
 
 def erode(x: torch.Tensor, size: int) -> torch.Tensor:
