@@ -105,10 +105,10 @@ def test_resume_after_interruption_is_bitwise_identical(full_run, walk, tmp_path
     args = ["--data", str(walk), "--out", str(out), *TINY, "--set", "overlays=0"]
     track_frame = Tracker.track_frame
 
-    def interrupted(self, frame, previous_pose, previous_state, t, sequence=None):
+    def interrupted(self, frame, previous_pose, previous_state, t, sequence=None, **kwargs):
         if t == 2:
             raise KeyboardInterrupt
-        return track_frame(self, frame, previous_pose, previous_state, t, sequence)
+        return track_frame(self, frame, previous_pose, previous_state, t, sequence, **kwargs)
 
     monkeypatch.setattr(Tracker, "track_frame", interrupted)
     with pytest.raises(KeyboardInterrupt):

@@ -68,6 +68,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="run folder (default runs/latest)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--observation-cache", metavar="DIR",
+                   help="keep each frame's observation (edge and foreground maps) under DIR and reuse it "
+                        "in later runs on the same frames with the same observation options")
     return p
 
 
@@ -141,8 +144,12 @@ def make_optimiser_for(cfg: RunConfig, sequence, dtype):
         raise ConfigError(f"optim: {err.args[0] if err.args else err}") from None
 
 
-def run(cfg: RunConfig, device: torch.device, resume: bool = False, progress: bool = True) -> dict:
-    """Track as configured; returns the run's summary (also in ``metrics.json``)."""
+def run(cfg: RunConfig, device: torch.device, resume: bool = False, progress: bool = True,
+        observations=None) -> dict:
+    """Track as configured; returns the run's summary (also in ``metrics.json``).
+
+    ``observations``: an observation store or its root folder (see :class:`~torchtrack.track.Tracker`);
+    an execution detail, not part of the configuration (the results are the same)."""
     from torchtrack.body import BodyModel, BodyShape
     from torchtrack.data import load_sequence
     from torchtrack.track import Tracker
@@ -157,7 +164,7 @@ def run(cfg: RunConfig, device: torch.device, resume: bool = False, progress: bo
     model = BodyModel(shape).to(device=device, dtype=dtype)
     optimiser = make_optimiser_for(cfg, sequence, dtype)
     tracker = Tracker(model, sequence.cameras, optimiser, config=cfg.tracker, likelihood=cfg.likelihood,
-                      observe_config=cfg.observe, motion_std=sequence.pose_std)
+                      observe_config=cfg.observe, motion_std=sequence.pose_std, observations=observations)
     resolved = to_dict(cfg)
     resolved["data"] = data
     writer = RunWriter(cfg.out, resolved, resume=resume)
@@ -178,7 +185,8 @@ def main(argv=None) -> int:
     try:
         cfg = resolve_config(args)
         device = pick_device(args.device)
-        summary = run(cfg, device, resume=args.resume, progress=not args.quiet)
+        summary = run(cfg, device, resume=args.resume, progress=not args.quiet,
+                      observations=args.observation_cache)
     except ConfigError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

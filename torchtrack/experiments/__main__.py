@@ -51,6 +51,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "(default 2, the tracking default; 1 = the paper's schedule)")
     q.add_argument("--no-recovery", action="store_true", help="skip the recovery experiment")
     q.add_argument("--no-autoinit", action="store_true", help="skip the auto-initialisation experiment")
+    q.add_argument("--no-observation-cache", action="store_true",
+                   help="observe every frame afresh in every run (default: each frame's observation is "
+                        "computed once, kept under OUT/observations and shared by all runs)")
     q.add_argument("--autoinit-seeds", type=int)
     q.add_argument("--autoinit-starts", type=int)
     q.add_argument("--recovery-limb", help="HPSO group thrown off, e.g. right_upper_arm")
@@ -101,6 +104,8 @@ def paper_config(args) -> PaperConfig:
         changes["recovery"] = False
     if args.no_autoinit:
         changes["autoinit"] = False
+    if args.no_observation_cache:
+        changes["observation_cache"] = False
     if args.set:
         changes["settings"] = pc.settings + tuple(args.set)
     if args.autoinit_set:

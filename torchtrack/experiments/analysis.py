@@ -35,6 +35,7 @@ def _run_entry(spec: RunSpec, metrics: dict, hz: int) -> dict:
         "error_mm": [f.get("error_mm") for f in frames],
         "overlap": [f.get("overlap") for f in frames],
         "seconds": [f.get("seconds") for f in frames],
+        "observe_seconds": [f.get("observe_seconds") or 0.0 for f in frames],
         "evaluations": [f.get("evaluations") for f in frames],
     }
 
@@ -88,6 +89,9 @@ def build_results(pc: PaperConfig, data: SweepData, specs: list[RunSpec], metric
                 "budget": budget(setup, algo, pc.budget_scale, pc.hpso_passes),
                 "evaluations_per_frame": _stats([r["summary"].get("evaluations_per_frame") for r in rs])["mean"],
                 "seconds_per_frame": _stats([r["summary"].get("seconds_per_frame") for r in rs])["mean"],
+                "search_seconds_per_frame": _stats([
+                    s - o for r in rs for i, s, o in zip(r["index"], r["seconds"], r["observe_seconds"])
+                    if i > 0 and s is not None])["mean"],
                 "paper_seconds_per_frame": PAPER_HPSO_SECONDS if algo == "hpso" else None,
                 "runs": len(rs)})
     # Table 4: joint error by rate, with the oracle floor and the paper's numbers.

@@ -71,7 +71,8 @@ def _recovery(spec: RunSpec, device: torch.device) -> dict:
     shape = sequence.body_shape if sequence.body_shape is not None else BodyShape.default()
     model = BodyModel(shape).to(device=device, dtype=dtype)
     tracker = Tracker(model, sequence.cameras, make_optimiser_for(cfg, sequence, dtype), config=cfg.tracker,
-                      likelihood=cfg.likelihood, observe_config=cfg.observe, motion_std=sequence.pose_std)
+                      likelihood=cfg.likelihood, observe_config=cfg.observe, motion_std=sequence.pose_std,
+                      observations=spec.observations or None)
     writer = RunWriter(cfg.out, resolved_config(spec))
 
     class Capture:
@@ -110,8 +111,58 @@ def execute(spec: RunSpec, device: torch.device) -> tuple[str, dict]:
     if spec.kind == "recovery":
         summary = _recovery(spec, device)
     else:
-        summary = run(spec.cfg, device, resume=status == "partial", progress=False)
+        summary = run(spec.cfg, device, resume=status == "partial", progress=False,
+                      observations=spec.observations or None)
     return spec.name, summary
+
+
+# ---------------------------------------------------------------------- shared observations
+def observation_jobs(specs: list[RunSpec], chunks: int = 1) -> list[tuple]:
+    """The observations ``specs`` will read from their stores and that are not stored yet, as
+    jobs ``(data, frame numbers, observe options, dtype)``: one sequence's missing frames split
+    into up to ``chunks`` parts (each part fits the background model once)."""
+    from torchtrack.data import load_sequence
+    from torchtrack.observe import ObservationStore
+    from torchtrack.run import parse_frames
+
+    wanted: dict[tuple, set[int]] = {}
+    options = {}
+    for spec in specs:
+        if not spec.observations:
+            continue
+        cfg = spec.cfg
+        key = (spec.observations, cfg.data, repr(cfg.observe), cfg.dtype)
+        options[key] = cfg.observe
+        numbers = load_sequence(cfg.data)[parse_frames(cfg.frames)].frame_numbers
+        wanted.setdefault(key, set()).update(numbers)
+    jobs = []
+    for key, numbers in wanted.items():
+        root, data, _, dtype = key
+        sequence = load_sequence(data)
+        store = ObservationStore.for_sequence(root, sequence, options[key], getattr(torch, dtype))
+        todo = sorted(n for n in numbers if n not in store)
+        if not todo:
+            continue
+        size = max(10, -(-len(todo) // max(1, chunks)))
+        jobs += [(root, data, tuple(todo[i:i + size]), options[key], dtype) for i in range(0, len(todo), size)]
+    return jobs
+
+
+def store_observations(job) -> tuple[str, int, float]:
+    """Compute and store one job of :func:`observation_jobs`; returns (data, frames, seconds)."""
+    from torchtrack.body import BodyModel, BodyShape
+    from torchtrack.data import load_sequence
+    from torchtrack.track import Tracker
+
+    root, data, numbers, options, dtype = job
+    t0 = time.perf_counter()
+    sequence = load_sequence(data)
+    shape = sequence.body_shape if sequence.body_shape is not None else BodyShape.default()
+    model = BodyModel(shape).to(dtype=getattr(torch, dtype))
+    tracker = Tracker(model, sequence.cameras, None, observe_config=options, observations=root)
+    index = {n: t for t, n in enumerate(sequence.frame_numbers)}
+    done = tracker.store_observations(sequence, [index[n] for n in numbers])
+    return data, done, time.perf_counter() - t0
 
 
 def _worker_init(threads: int) -> None:
@@ -121,6 +172,27 @@ def _worker_init(threads: int) -> None:
 def _worker(job):
     spec, device = job
     return execute(spec, torch.device(device))
+
+
+def _prepare(pending: list[RunSpec], workers: int, threads: int, log) -> None:
+    """Compute the observations the pending runs share, before the runs (in ``workers`` processes)."""
+    jobs = observation_jobs(pending, chunks=workers)
+    if not jobs:
+        return
+    frames = sum(len(j[2]) for j in jobs)
+    t0 = time.perf_counter()
+    if log is not None:
+        print(f"observing {frames} frames once for all runs ({len(jobs)} jobs)", file=log, flush=True)
+    if workers <= 1 or len(jobs) <= 1:
+        for job in jobs:
+            store_observations(job)
+    else:
+        import multiprocessing as mp
+        with mp.get_context("spawn").Pool(min(workers, len(jobs)), initializer=_worker_init,
+                                          initargs=(max(1, threads // workers),)) as pool:
+            list(pool.imap_unordered(store_observations, jobs))
+    if log is not None:
+        print(f"observed {frames} frames in {time.perf_counter() - t0:.0f} s", file=log, flush=True)
 
 
 def _line(i: int, n: int, name: str, summary: dict) -> str:
@@ -138,6 +210,7 @@ def execute_all(specs: list[RunSpec], device: torch.device, workers: int = 1, th
     if log is not None:
         print(f"{len(specs)} runs: {len(summaries)} cached, {len(pending)} to do"
               + (f" in {workers} processes" if workers > 1 and pending else ""), file=log, flush=True)
+    _prepare(pending, workers, threads, log)
     if workers <= 1 or len(pending) <= 1:
         for i, spec in enumerate(pending, 1):
             name, summary = execute(spec, device)

@@ -14,6 +14,18 @@ from .report import write_report
 from .specs import PaperConfig, plan_runs
 
 
+def _observation_seconds(specs) -> float | None:
+    """Mean wall time of computing one stored observation of the sweep (None: no store)."""
+    roots = {Path(s.observations) for s in specs if s.observations}
+    seconds = []
+    for root in roots:
+        for path in sorted(root.glob("*/frame_*.pt")):
+            value = torch.load(path, weights_only=True).get("seconds")
+            if value is not None:
+                seconds.append(float(value))
+    return sum(seconds) / len(seconds) if seconds else None
+
+
 def run_paper(pc: PaperConfig, device: torch.device, workers: int = 1, threads: int | None = None,
               progress: bool = True) -> dict | None:
     """Run the sweep ``pc``; returns the results (rank 0) or None (other torchrun ranks).
@@ -44,6 +56,7 @@ def run_paper(pc: PaperConfig, device: torch.device, workers: int = 1, threads: 
                 "sequences": list(pc.sequences), "steps": list(pc.steps), "setups": list(pc.setups),
                 "algorithms": list(pc.algorithms), "settings": list(pc.settings), "device": str(device),
                 "threads": threads, "workers": workers, "world_size": world, "runs": len(specs),
+                "observation_seconds_per_frame": _observation_seconds(specs),
                 "wall_seconds": time.perf_counter() - t0}
         results = build_results(pc, data, specs, metrics, meta)
         paths = write_report(results, Path(pc.out))

@@ -5,6 +5,7 @@ folder ``OUT/runs/<name>``; the recovery and automatic-initialisation experiment
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -41,6 +42,10 @@ class PaperConfig:
             ``init="auto"`` on the first frame, for seeds x evenly spaced start frames.
         settings: dotted overrides applied to every run (``likelihood.edge_step=8``).
         autoinit_settings: dotted overrides of the auto-initialisation runs only.
+        observation_cache: compute each frame's observation once, kept under ``out/observations``
+            (:class:`~torchtrack.observe.ObservationStore`) and shared by every run on that frame
+            (the results are the same; a run's seconds a frame then hold the search, and the
+            observation's own time is reported apart).
         out: the sweep folder; data_cache: the rendered sequences; mocap: the DeepMimic folder.
         quick: a smoke-size sweep (stated in the report).
     """
@@ -66,6 +71,7 @@ class PaperConfig:
     autoinit_starts: int = 5
     settings: tuple[str, ...] = ()
     autoinit_settings: tuple[str, ...] = ()
+    observation_cache: bool = True
     out: str = "runs/paper"
     data_cache: str = "~/.cache/torchtrack/benchmark"
     mocap: str = str(Path(__file__).resolve().parents[2].parent / "shared" / "data" / "mocap" / "deepmimic")
@@ -115,6 +121,7 @@ class RunSpec:
         perturb_limb, perturb_mm: recovery only: the HPSO group name and the offset.
         reference: recovery only: the name of the undisturbed run it is compared with.
         start: autoinit only: the start frame.
+        observations: the observation stores' root folder ("" = every frame observed afresh).
     """
 
     name: str
@@ -130,6 +137,7 @@ class RunSpec:
     perturb_mm: float = 0.0
     reference: str = ""
     start: int = 0
+    observations: str = ""
 
     @property
     def out(self) -> Path:
@@ -212,5 +220,8 @@ def plan_runs(pc: PaperConfig, sequences: dict[str, str], fps: dict[str, float],
                                        "out": str(runs_dir / name), "overlays": 0,
                                        "tracker": {"init": "auto", "seed": seed}})
                     specs.append(RunSpec(name, "autoinit", motion, 1, "hpso", "-", seed, cfg, start=start))
+    if pc.observation_cache:
+        root = str(Path(pc.out) / "observations")
+        specs = [dataclasses.replace(s, observations=root) for s in specs]
     return specs
 

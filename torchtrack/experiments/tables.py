@@ -62,13 +62,17 @@ def table3(results: dict) -> Table:
         here = (f"{b['particles']} x {b['layers']}" if r["algo"] == "apf"
                 else _hpso_budget(b) if r["algo"] == "hpso" else f"{b['particles']}")
         rows.append((r["setup"], NAMES[r["algo"]], str(r["nominal_evaluations"]), here,
-                     fmt(r["evaluations_per_frame"], 0), fmt(r["seconds_per_frame"], 2),
-                     fmt(r["paper_seconds_per_frame"], 0)))
+                     fmt(r["evaluations_per_frame"], 0), fmt(r.get("search_seconds_per_frame"), 2),
+                     fmt(r["seconds_per_frame"], 2), fmt(r["paper_seconds_per_frame"], 0)))
+    observe = results.get("meta", {}).get("observation_seconds_per_frame")
+    shared = ("" if observe is None else
+              f" Every frame's observation (edge and foreground maps) was computed once, in {observe:.2f} s a "
+              "frame, and shared by all runs: a run's whole frame is its search plus reading the stored maps.")
     return Table("Table 3: budgets (Setup A: equal evaluations; Setup B: equal time in the paper)",
                  ("setup", "algorithm", "paper evaluations / frame", "budget here", "evaluations / frame here",
-                  "s / frame here", "s / frame paper (Matlab)"), tuple(rows),
+                  "search s / frame here", "whole frame s here", "s / frame paper (Matlab)"), tuple(rows),
                  "HPSO's budget is the same in both setups; Setup B re-uses its Setup A runs. "
-                 "HPSO budget = stages x iterations x particles; APF = particles x layers.")
+                 "HPSO budget = stages x iterations x particles; APF = particles x layers." + shared)
 
 
 def table4(results: dict) -> Table:

@@ -24,6 +24,7 @@ from torchtrack.observe.edges import (
     to_grey255,
 )
 from torchtrack.observe.observation import Observation, observe
+from torchtrack.observe.store import ObservationStore
 
 __all__ = [
     "BackgroundModel",
@@ -43,4 +44,5 @@ __all__ = [
     "to_grey255",
     "Observation",
     "observe",
+    "ObservationStore",
 ]

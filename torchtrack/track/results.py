@@ -5,7 +5,8 @@ Layout of a run folder:
 - ``config.yaml``: the resolved configuration;
 - ``frames.jsonl``: one JSON line per tracked frame, appended (and flushed) as soon as the
   frame is found: index, pose [31], joints [15][3] mm, cost, edge, silhouette, overlap,
-  seconds, evaluations, lost, error_mm;
+  seconds, evaluations, lost, error_mm, observe_seconds (the part of seconds spent on the
+  observation);
 - ``checkpoint.pt``: the last frame's pose and optimiser state (for ``--resume``);
 - at the end: ``poses.npy`` [T, 31] (framework order), ``joints.npy`` [T, 15, 3] mm,
   ``metrics.json`` (per frame and a summary), ``error.png`` (or ``overlap.png``),
@@ -143,6 +144,8 @@ class RunWriter:
             "mean_cost": float(np.mean([r.cost for r in tracked])) if tracked else None,
             "seconds_per_frame": float(np.mean([r.seconds for r in results[1:]] or [results[0].seconds])),
             "first_frame_seconds": float(results[0].seconds),
+            "observe_seconds_per_frame": float(np.mean([r.observe_seconds for r in results[1:]]
+                                                       or [results[0].observe_seconds])),
             "evaluations_per_frame": float(np.mean([r.evaluations for r in results[1:]] or [0])),
         }
         summary.update(extra or {})

@@ -175,7 +175,8 @@ class FrameResult:
         index: frame index in the tracked sequence.
         pose: [31] estimate (framework order); joints: [15, 3] mm.
         cost, edge, silhouette, overlap: the likelihood's terms at the estimate.
-        seconds: wall time of the frame; evaluations: cost evaluations spent.
+        seconds: wall time of the frame (its observation included); evaluations: cost
+            evaluations spent.
         lost: True when the person was not seen (pose kept from the previous frame).
         error_mm: mean joint error against the ground truth, or None.
     """
@@ -191,6 +192,7 @@ class FrameResult:
     evaluations: int
     lost: bool
     error_mm: float | None = None
+    observe_seconds: float = 0.0    # of ``seconds``: the observation (computed, or read from a store)
 
 
 class CountingCost:
@@ -225,11 +227,16 @@ class Tracker:
         motion_std: [31] per-DOF std of the motion between frames (rad, mm), which sizes each
             frame's search window (``TrackerConfig.track_window_std``); default
             :func:`~torchtrack.body.default_std`. Pass the sequence's ``pose_std`` where it has one.
+        observations: an :class:`~torchtrack.observe.ObservationStore` (or a root folder for
+            :meth:`~torchtrack.observe.ObservationStore.for_sequence`) that :meth:`track` reads a
+            frame's observation from, and writes it to when absent; the background model is then
+            fitted only if some frame has to be computed. None: every frame is observed afresh.
     """
 
     def __init__(self, model: BodyModel, cameras: Cameras, optimiser, *,
                  config: TrackerConfig = TrackerConfig(), likelihood: LikelihoodConfig = LikelihoodConfig(),
-                 observe_config: ObserveConfig = ObserveConfig(), limits=None, motion_std=None):
+                 observe_config: ObserveConfig = ObserveConfig(), limits=None, motion_std=None,
+                 observations=None):
         self.model = model
         self.dtype, self.device = model.dtype, model.device
         self.cameras = cameras.to(device=self.device, dtype=self.dtype)
@@ -249,6 +256,8 @@ class Tracker:
         #: [31] half-width of every later frame's search window around the previous pose.
         self.track_window = torch.minimum(std * float(config.track_window_std), cap)
         self.background = None
+        self.observations = observations
+        self._unfitted = None        # the sequence whose plates observe() fits first (see track())
 
     # ------------------------------------------------------------------ helpers
     def generator(self, t: int) -> torch.Generator:
@@ -281,12 +290,50 @@ class Tracker:
 
     def observe(self, frame):
         from torchtrack.observe import observe
+        if frame.masks is None and self.background is None and self._unfitted is not None:
+            sequence, self._unfitted = self._unfitted, None
+            self.fit_background(sequence)
         if frame.masks is None and self.background is None:
             raise ValueError("frame has no masks and no background model was fitted: the sequence "
                              "needs masks or empty-scene plates (Tracker.fit_background)")
         oc = self.observe_config
         return observe(frame.to(device=self.device, dtype=self.dtype), self.background,
                        edge_threshold=oc.edge_threshold, exact_edges=oc.exact_edges)
+
+    def _store(self, sequence):
+        """The :class:`~torchtrack.observe.ObservationStore` of ``sequence`` (None: no store)."""
+        store = self.observations
+        if store is not None and not hasattr(store, "load"):
+            from torchtrack.observe import ObservationStore
+            store = ObservationStore.for_sequence(store, sequence, self.observe_config, self.dtype)
+        return store
+
+    def _observation(self, sequence, t: int, store):
+        """Frame ``t``'s observation: read from ``store``, or computed (and written to it)."""
+        if store is None:
+            return self.observe(sequence[t])
+        number = sequence.frame_numbers[t]
+        found = store.load(number, device=self.device, index=t)
+        if found is None:
+            t0 = time.perf_counter()
+            found = self.observe(sequence[t])
+            store.save(number, found, seconds=time.perf_counter() - t0)
+        return found
+
+    def store_observations(self, sequence, frames=None) -> int:
+        """Compute the observations of ``frames`` (indices of ``sequence``, default all) that
+        :attr:`observations` lacks and write them there; returns how many were computed."""
+        store = self._store(sequence)
+        if store is None:
+            raise ValueError("store_observations: this tracker has no observation store "
+                             "(Tracker(..., observations=ObservationStore or folder))")
+        frames = list(range(len(sequence))) if frames is None else list(frames)
+        todo = [t for t in frames if sequence.frame_numbers[t] not in store]
+        if todo and self.background is None:
+            self._unfitted = sequence
+        for t in todo:
+            self._observation(sequence, t, store)
+        return len(todo)
 
     def locate(self, observation) -> PersonLocation:
         return locate_person(observation.foreground, self.cameras,
@@ -486,10 +533,14 @@ class Tracker:
         return poses[best], cost.evaluations + (smooth.evaluations if smooth is not None else 0)
 
     # ------------------------------------------------------------------ tracking
-    def track_frame(self, frame, previous_pose, previous_state, t: int, sequence=None):
-        """Track one frame. Returns ``(FrameResult, state)`` (state for filters, or None)."""
+    def track_frame(self, frame, previous_pose, previous_state, t: int, sequence=None, observation=None):
+        """Track one frame. Returns ``(FrameResult, state)`` (state for filters, or None).
+
+        ``observation``: the frame's observation if already computed (``frame`` is then not read)."""
         t0 = time.perf_counter()
-        observation = self.observe(frame)
+        if observation is None:
+            observation = self.observe(frame)
+        observe_seconds = time.perf_counter() - t0
         generator = self.generator(t)
         location = None
         fg_views = int(((observation.foreground > 0.5).flatten(1).sum(1) >= self.config.lost_min_pixels).sum())
@@ -516,12 +567,13 @@ class Tracker:
         if pose is None:   # never seen yet: nothing to report but NaNs
             nan = torch.full((NUM_DOFS,), math.nan, dtype=self.dtype, device=self.device)
             return FrameResult(t, nan, torch.full((15, 3), math.nan, dtype=self.dtype, device=self.device),
-                               math.nan, math.nan, math.nan, math.nan, time.perf_counter() - t0, 0, True), None
+                               math.nan, math.nan, math.nan, math.nan, time.perf_counter() - t0, 0, True,
+                               observe_seconds=observe_seconds), None
         terms = self.cost(observation).terms(pose[None])
         joints = self.model(pose[None]).joints[0]
         result = FrameResult(t, pose.detach(), joints.detach(), float(terms.total[0]), float(terms.edge[0]),
                              float(terms.silhouette[0]), float(terms.overlap[0]),
-                             time.perf_counter() - t0, evaluations, lost)
+                             time.perf_counter() - t0, evaluations, lost, observe_seconds=observe_seconds)
         return result, state
 
     def track(self, sequence, frames=None, *, writer=None, start_state=None, progress: bool = False,
@@ -543,8 +595,12 @@ class Tracker:
         """
         from tqdm import tqdm
 
-        if self.background is None:
-            self.fit_background(sequence)
+        store = self._store(sequence)
+        if self.background is None:     # with a store: fitted by observe() when first needed
+            if store is None:
+                self.fit_background(sequence)
+            else:
+                self._unfitted = sequence
         frames = list(range(len(sequence))) if frames is None else list(frames)
         gt = sequence.ground_truth
         previous_pose, state = start_state if start_state is not None else (None, None)
@@ -552,7 +608,12 @@ class Tracker:
         bar = tqdm(frames, desc="tracking", unit="frame", disable=not progress, leave=False)
         errors = []
         for t in bar:
-            result, state = self.track_frame(sequence[t], previous_pose, state, t, sequence)
+            t0 = time.perf_counter()
+            observation = self._observation(sequence, t, store)
+            observe_seconds = time.perf_counter() - t0
+            result, state = self.track_frame(None, previous_pose, state, t, sequence, observation=observation)
+            result = replace(result, seconds=result.seconds + observe_seconds,
+                             observe_seconds=result.observe_seconds + observe_seconds)
             if gt is not None and not math.isnan(result.cost):
                 err = float((result.joints.cpu().double() - gt[t]).norm(dim=-1).mean())
                 result = replace(result, error_mm=err)

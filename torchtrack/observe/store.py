@@ -1,0 +1,122 @@
+"""Observations kept on disk, so that runs on the same frames compute them once.
+
+A frame's observation (edge and foreground maps, :func:`torchtrack.observe.observe`) depends on
+its images, the background model's plates and the observation options only: it is the same for
+every tracker, seed and budget run on that frame. An :class:`ObservationStore` is one folder of
+them for one (sequence, options, dtype); :meth:`ObservationStore.for_sequence` names it so that
+different options never share a folder. Runs in several processes may share a store: files are
+written whole (a temporary file renamed into place), so a reader sees a complete file or none.
+
+The maps are stored losslessly and compactly: a map whose values are all ``k / s`` for an
+integer ``k`` in 0..255 (``s`` = 255 for the framework's edge maps, 2 for foreground masks in
+{0, 0.5, 1}, 1 for binary masks) is kept as uint8 with its scale, and decoded by the same
+division, so a loaded map equals the computed one bit for bit (checked when writing; other maps
+are kept as they are).
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import torch
+
+from torchtrack.observe.observation import Observation
+
+__all__ = ["ObservationStore", "OBSERVATION_FORMAT"]
+
+#: Bump when the observation's computation or the file layout changes (old stores are not reused).
+OBSERVATION_FORMAT = 1
+
+_SCALES = (255.0, 2.0, 1.0)
+
+
+def _encode(x: torch.Tensor) -> dict:
+    x = x.detach().cpu()
+    for scale in _SCALES:
+        q = torch.round(x * scale)
+        if bool(((q >= 0) & (q <= 255)).all()):
+            q = q.to(torch.uint8)
+            if torch.equal(q.to(x.dtype) / scale, x):
+                return {"uint8": q, "scale": scale, "dtype": str(x.dtype).removeprefix("torch.")}
+    return {"raw": x.clone()}
+
+
+def _decode(d: dict) -> torch.Tensor:
+    if "raw" in d:
+        return d["raw"]
+    return d["uint8"].to(getattr(torch, d["dtype"])) / d["scale"]
+
+
+class ObservationStore:
+    """A folder of one sequence's observations, by source frame number.
+
+    Args:
+        folder: where the files are (created on the first save).
+    """
+
+    def __init__(self, folder: str | Path):
+        self.folder = Path(folder)
+
+    @classmethod
+    def for_sequence(cls, root: str | Path, sequence, options, dtype: torch.dtype) -> "ObservationStore":
+        """The store of ``sequence``'s observations under ``root``, keyed by everything they depend on.
+
+        Args:
+            root: the folder holding stores.
+            sequence: a :class:`~torchtrack.data.Sequence` read from a folder (its ``path``).
+            options: the observation options (a dataclass such as
+                :class:`~torchtrack.track.ObserveConfig`, or a plain mapping).
+            dtype: the maps' dtype.
+        """
+        if sequence.path is None:
+            raise ValueError("ObservationStore.for_sequence: expected a sequence read from a folder "
+                             f"(sequence.path), got {sequence!r} without a path")
+        opts = dataclasses.asdict(options) if dataclasses.is_dataclass(options) else dict(options)
+        key = json.dumps({"sequence": str(Path(sequence.path).resolve()), "options": opts,
+                          "dtype": str(dtype), "format": OBSERVATION_FORMAT}, sort_keys=True, default=str)
+        digest = hashlib.sha1(key.encode()).hexdigest()[:12]
+        name = "".join(c if c.isalnum() or c in "-_." else "_" for c in (sequence.name or "sequence"))
+        return cls(Path(root) / f"{name}-{digest}")
+
+    def path(self, number: int) -> Path:
+        return self.folder / f"frame_{int(number):06d}.pt"
+
+    def __contains__(self, number: int) -> bool:
+        return self.path(number).exists()
+
+    def load(self, number: int, device=None, index: int | None = None) -> Observation | None:
+        """Source frame ``number``'s observation on ``device`` (None: not stored), with its
+        ``index`` set to ``index`` (the frame's index in the sequence it is tracked in) if given."""
+        path = self.path(number)
+        if not path.exists():
+            return None
+        d = torch.load(path, weights_only=True)
+        maps = {k: _decode(d[k]).to(device) for k in ("edges", "foreground")}
+        return Observation(image_size=tuple(d["image_size"]), index=int(d["index"] if index is None else index),
+                           foreground_source=str(d["foreground_source"]), **maps)
+
+    def seconds(self, number: int) -> float | None:
+        """The wall time the stored observation of frame ``number`` took to compute (None: not
+        stored, or stored without it)."""
+        path = self.path(number)
+        return torch.load(path, weights_only=True).get("seconds") if path.exists() else None
+
+    def save(self, number: int, observation: Observation, seconds: float | None = None) -> None:
+        """Write source frame ``number``'s observation (whole file or nothing), with the wall
+        ``seconds`` it took to compute if given."""
+        self.folder.mkdir(parents=True, exist_ok=True)
+        d = {"edges": _encode(observation.edges), "foreground": _encode(observation.foreground),
+             "image_size": list(observation.image_size), "index": int(observation.index),
+             "foreground_source": observation.foreground_source, "seconds": seconds}
+        fd, tmp = tempfile.mkstemp(dir=self.folder, suffix=".tmp")
+        os.close(fd)
+        try:
+            torch.save(d, tmp)
+            os.replace(tmp, self.path(number))
+        finally:
+            if os.path.exists(tmp):
+                os.remove(tmp)
