@@ -51,5 +51,12 @@ def test_store_folder_depends_on_sequence_options_and_dtype(tmp_path):
     assert base != key(seq, dataclasses.replace(ObserveConfig(), edge_threshold=8.0), torch.float32)
     assert base != key(seq, ObserveConfig(), torch.float64)
     assert base != key(SimpleNamespace(path=tmp_path / "kick", name="walk"), ObserveConfig(), torch.float32)
+    (tmp_path / "walk").mkdir()
+    written = key(seq, ObserveConfig(), torch.float32)
+    (tmp_path / "walk" / "sequence.yaml").write_text("num_frames: 3\n")
+    rewritten = key(seq, ObserveConfig(), torch.float32)
+    assert written != rewritten == key(seq, ObserveConfig(), torch.float32)
+    (tmp_path / "walk" / "sequence.yaml").write_text("num_frames: 30\n")       # rendered again
+    assert key(seq, ObserveConfig(), torch.float32) != rewritten
     with pytest.raises(ValueError, match="sequence.path"):
         key(SimpleNamespace(path=None, name="x"), ObserveConfig(), torch.float32)

@@ -63,7 +63,11 @@ class ObservationStore:
 
     @classmethod
     def for_sequence(cls, root: str | Path, sequence, options, dtype: torch.dtype) -> "ObservationStore":
-        """The store of ``sequence``'s observations under ``root``, keyed by everything they depend on.
+        """The store of ``sequence``'s observations under ``root``, keyed by everything they depend
+        on: the sequence's folder and its top-level files' sizes and modification times (a
+        sequence rendered again into the same folder rewrites its ``sequence.yaml``), the options,
+        the dtype and :data:`OBSERVATION_FORMAT`. (The images inside are not hashed: a folder
+        whose frames are replaced in place, with its own files untouched, needs a new root.)
 
         Args:
             root: the folder holding stores.
@@ -76,7 +80,12 @@ class ObservationStore:
             raise ValueError("ObservationStore.for_sequence: expected a sequence read from a folder "
                              f"(sequence.path), got {sequence!r} without a path")
         opts = dataclasses.asdict(options) if dataclasses.is_dataclass(options) else dict(options)
-        key = json.dumps({"sequence": str(Path(sequence.path).resolve()), "options": opts,
+        folder = Path(sequence.path).resolve()
+        # The folder's own files (sequence.yaml, calibration, ...) by size and modification time:
+        # a sequence written again into the same folder gets a new store.
+        stamps = sorted([p.name, p.stat().st_size, p.stat().st_mtime_ns]
+                        for p in (folder.iterdir() if folder.is_dir() else ()) if p.is_file())
+        key = json.dumps({"sequence": str(folder), "files": stamps, "options": opts,
                           "dtype": str(dtype), "format": OBSERVATION_FORMAT}, sort_keys=True, default=str)
         digest = hashlib.sha1(key.encode()).hexdigest()[:12]
         name = "".join(c if c.isalnum() or c in "-_." else "_" for c in (sequence.name or "sequence"))
