@@ -7,6 +7,7 @@ import json
 import numpy as np
 import torch
 
+from torchtrack.body import BodyModel
 from torchtrack.config import load_config, merge
 from torchtrack.data import load_sequence
 from torchtrack.experiments.execute import observation_jobs, store_observations
@@ -54,6 +55,10 @@ def test_observation_jobs_cover_the_frames_of_every_planned_run(tiny_config, tin
     cfg = specs[0].cfg
     store = ObservationStore.for_sequence(specs[0].observations, seq, cfg.observe, getattr(torch, cfg.dtype))
     assert all(n in store and store.seconds(n) > 0 for n in wanted)
+    model = BodyModel(seq.body_shape).to(dtype=getattr(torch, cfg.dtype))
+    reader = Tracker(model, seq.cameras, None, observe_config=cfg.observe, observations=specs[0].observations)
+    assert torch.equal(reader.observation(seq, 2).edges, store.load(2).edges)
+    assert reader.background is None          # read, not computed
     off = plan_runs(dataclasses.replace(pc, observation_cache=False), tiny_data.sequences, tiny_data.fps,
                     tiny_data.lengths)
     assert observation_jobs(off) == [] and {s.observations for s in off} == {""}

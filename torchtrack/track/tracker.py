@@ -320,6 +320,14 @@ class Tracker:
             store.save(number, found, seconds=time.perf_counter() - t0)
         return found
 
+    def observation(self, sequence, t: int):
+        """Frame ``t``'s observation of ``sequence``: read from :attr:`observations` where it is
+        there, else computed (and stored); the background model is fitted when first needed."""
+        store = self._store(sequence)
+        if self.background is None and self._unfitted is None:
+            self._unfitted = sequence
+        return self._observation(sequence, t, store)
+
     def store_observations(self, sequence, frames=None) -> int:
         """Compute the observations of ``frames`` (indices of ``sequence``, default all) that
         :attr:`observations` lacks and write them there; returns how many were computed."""
