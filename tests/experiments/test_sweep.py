@@ -80,3 +80,37 @@ def test_changed_config_is_not_taken_from_the_cache(swept):
     other = dataclasses.replace(pc, budget_scale=0.05)   # every budget differs (HPSO 3 iterations, not 1)
     specs = plan_runs(other, data.sequences, data.fps, data.lengths)
     assert all(run_status(s) == "new" for s in specs if s.kind == "track")
+
+
+def test_truth_table_costs_the_oracle_pose_with_the_runs_likelihood(swept):
+    """The truth's cost is the run likelihood at the oracle pose, on a freshly observed frame."""
+    import numpy as np
+
+    from torchtrack.body import BodyModel
+    from torchtrack.data import load_sequence
+    from torchtrack.track import Tracker
+    pc, data, results = swept
+    assert "The likelihood at the truth" in (Path(pc.out) / "report.md").read_text()
+    (row,) = [r for r in results["truth"] if r["motion"] == "walk" and r["rate_hz"] == 60]
+    assert row["frames"] == pc.frames - 1 and set(row["algos"]) == {"pf", "apf", "hpso"}
+    seq = load_sequence(data.sequences["walk"])
+    spec = next(s for s in plan_runs(pc, data.sequences, data.fps, data.lengths) if s.kind == "track")
+    tracker = Tracker(BodyModel(seq.body_shape).to(dtype=getattr(torch, spec.cfg.dtype)), seq.cameras, None,
+                      likelihood=spec.cfg.likelihood, observe_config=spec.cfg.observe)   # no store
+    tracker.fit_background(seq)
+    oracle = torch.as_tensor(np.load(Path(seq.path) / "ground_truth" / "oracle_poses.npy"), dtype=tracker.dtype)
+    costs = [float(tracker.cost(tracker.observe(seq[t]))(oracle[t][None])[0]) for t in range(1, pc.frames)]
+    assert row["truth_cost"] == pytest.approx(sum(costs) / len(costs), rel=1e-6)
+    pf = results["runs"]["walk_60hz_pf_A_t0"]
+    assert row["algos"]["pf"]["cost"] == pytest.approx(sum(pf["cost"][1:]) / (pc.frames - 1), rel=1e-9)
+
+
+def test_a_fully_cached_invocation_says_so(swept):
+    pc, data, first = swept
+    done = sum(run_status(s) == "done" for s in plan_runs(pc, data.sequences, data.fps, data.lengths))
+    assert done >= 1
+    again = run_paper(pc, torch.device("cpu"), threads=2, progress=False)
+    assert again["meta"]["cached_runs"] == done and first["meta"]["cached_runs"] == 0
+    assert again["meta"]["run_seconds"] > 0
+    assert "runs taken from earlier invocations" in (Path(pc.out) / "report.md").read_text()
+    assert again["table4"] == first["table4"]

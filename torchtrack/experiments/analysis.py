@@ -34,6 +34,7 @@ def _run_entry(spec: RunSpec, metrics: dict, hz: int) -> dict:
         "index": [f["index"] for f in frames],
         "error_mm": [f.get("error_mm") for f in frames],
         "overlap": [f.get("overlap") for f in frames],
+        "cost": [f.get("cost") for f in frames],
         "seconds": [f.get("seconds") for f in frames],
         "observe_seconds": [f.get("observe_seconds") or 0.0 for f in frames],
         "evaluations": [f.get("evaluations") for f in frames],

@@ -9,9 +9,10 @@ import torch
 
 from .analysis import build_results
 from .data import prepare_data
-from .execute import barrier, distributed, execute_all, finish_distributed, gather_metrics
+from .execute import barrier, distributed, execute_all, finish_distributed, gather_metrics, run_status
 from .report import write_report
 from .specs import PaperConfig, plan_runs
+from .truth import truth_check
 
 
 def _observation_seconds(specs) -> float | None:
@@ -45,6 +46,7 @@ def run_paper(pc: PaperConfig, device: torch.device, workers: int = 1, threads: 
     if rank != 0:
         data = prepare_data(pc, progress=False)
     specs = plan_runs(pc, data.sequences, data.fps, data.lengths)
+    cached = sum(run_status(s) == "done" for s in specs) if rank == 0 else 0
     mine = specs[rank::world]
     execute_all(mine, device, workers=workers, threads=threads, log=log if world == 1 else
                 (sys.stderr if progress else None))
@@ -57,8 +59,11 @@ def run_paper(pc: PaperConfig, device: torch.device, workers: int = 1, threads: 
                 "algorithms": list(pc.algorithms), "settings": list(pc.settings), "device": str(device),
                 "threads": threads, "workers": workers, "world_size": world, "runs": len(specs),
                 "observation_seconds_per_frame": _observation_seconds(specs),
+                "cached_runs": cached,
+                "run_seconds": sum(float(m["summary"].get("wall_seconds") or 0.0) for m in metrics.values() if m),
                 "wall_seconds": time.perf_counter() - t0}
         results = build_results(pc, data, specs, metrics, meta)
+        results["truth"] = truth_check(pc, data, specs, results["runs"])
         paths = write_report(results, Path(pc.out))
         if progress:
             print(f"report: {paths['md']} ({paths['html'].name}, {paths['json'].name}); "

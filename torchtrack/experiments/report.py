@@ -16,7 +16,10 @@ def _header(results: dict) -> list[str]:
              f"rendered {m['views']} views {m['size'][0]}x{m['size'][1]}" if not m.get("sequences") else
              f"Sequences: {', '.join(m['sequences'])}; trials: {m['trials']}; frames a run: {m['frames']}",
              f"Device: {m['device']}, {m['threads']} threads, {m['workers']} processes x {m['world_size']} ranks; "
-             f"sweep wall time {m['wall_seconds']:.0f} s.",
+             f"sweep wall time {m['wall_seconds']:.0f} s" + (
+                 f" ({m['cached_runs']} of {m['runs']} runs taken from earlier invocations' run folders; "
+                 f"the runs' own wall time, summed over runs, {m['run_seconds'] / 60:.0f} min)."
+                 if m.get("cached_runs") else "."),
              "Tracking starts from the sequence's initial pose (init='given'), as the paper's comparison does; "
              "30 Hz is the 60 Hz sequence taken every other frame."]
     if m.get("quick"):

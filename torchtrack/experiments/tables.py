@@ -129,8 +129,31 @@ def autoinit_table(results: dict) -> Table:
                  tuple(rows), note)
 
 
+def truth_table(results: dict) -> Table:
+    rows = []
+    algos = [a for a in NAMES if any(a in r["algos"] for r in results.get("truth", []))]
+    for r in results.get("truth", []):
+        cells = []
+        for a in algos:
+            v = r["algos"].get(a)
+            cells.append("–" if v is None else f"{fmt(v['cost'], 3)} / {fmt(v['error_mm'])}")
+        invalid = ", ".join(str(n) for n in r["invalid_frames"]) or "none"
+        rows.append((r["motion"], f"{r['rate_hz']} Hz", fmt(r["truth_cost"], 3), *cells, invalid))
+    setup = results["truth"][0]["setup"] if results.get("truth") else "A"
+    return Table(f"The likelihood at the truth (Setup {setup}): mean cost of the estimates against the true pose's",
+                 ("motion", "rate", "cost of the truth", *[f"{NAMES[a]}: cost / error (mm)" for a in algos],
+                  "frames where the truth fails the geometry test"), tuple(rows),
+                 "The truth is the oracle pose (the cone model's fit to the ground-truth joints), costed with the "
+                 "runs' own likelihood on the same frames (the first left out); lower cost is better. Estimates "
+                 "cheaper than the truth but further from it are what the likelihood prefers (the error is the "
+                 "likelihood's); dearer ones are a search that fell short. A truth failing the framework's "
+                 "geometry test pays the invalid-pose penalty.")
+
+
 def all_tables(results: dict) -> list[Table]:
     out = [table3(results), table4(results), table5(results)]
+    if results.get("truth"):
+        out.append(truth_table(results))
     if results["recovery"]:
         out.append(recovery_table(results))
     if results["autoinit"]["runs"]:
