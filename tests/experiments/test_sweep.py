@@ -50,6 +50,7 @@ def test_sweep_writes_every_table_and_figure(swept):
     assert hpso["budget"]["passes"] == pc.hpso_passes == 2 and "2 x 12 x 1 x 10" in md
     assert len(saved["recovery"]) == 3 and all(abs(r["displacement_mm"] - 200.0) < 10 for r in saved["recovery"])
     assert (out / "figures" / "figure3_walk_60hz.png").stat().st_size > 1000
+    assert saved["meta"]["observation_seconds_per_frame"] > 0 and "was computed once" in md
 
 
 def test_second_invocation_does_no_work_and_resumes_a_partial_run(swept):

@@ -16,11 +16,19 @@ from .truth import truth_check
 
 
 def _observation_seconds(specs) -> float | None:
-    """Mean wall time of computing one stored observation of the sweep (None: no store)."""
-    roots = {Path(s.observations) for s in specs if s.observations}
+    """Mean wall time of computing one stored observation of the sweep's stores (None: none)."""
+    from torchtrack.data import load_sequence
+    from torchtrack.observe import ObservationStore
+
+    folders = {}
+    for s in specs:
+        key = (s.observations, s.cfg.data, repr(s.cfg.observe), s.cfg.dtype)
+        if s.observations and key not in folders:
+            folders[key] = ObservationStore.for_sequence(s.observations, load_sequence(s.cfg.data), s.cfg.observe,
+                                                         getattr(torch, s.cfg.dtype)).folder
     seconds = []
-    for root in roots:
-        for path in sorted(root.glob("*/frame_*.pt")):
+    for folder in set(folders.values()):
+        for path in sorted(folder.glob("frame_*.pt")):
             value = torch.load(path, weights_only=True).get("seconds")
             if value is not None:
                 seconds.append(float(value))
