@@ -43,7 +43,7 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--setups", type=_csv, help="A,B")
     q.add_argument("--algorithms", type=_csv, help="pf,apf,hpso")
     q.add_argument("--trials", type=int)
-    q.add_argument("--frames", type=int, help="frames tracked a run")
+    q.add_argument("--frames", type=int, help="frames tracked a run (default 30)")
     q.add_argument("--size", type=parse_size, help="WxH of the rendered benchmark")
     q.add_argument("--views", type=int)
     q.add_argument("--budget-scale", type=float, help="budgets x this (0 < s <= 1)")

@@ -119,7 +119,7 @@ def execute(spec: RunSpec, device: torch.device) -> tuple[str, dict]:
 # ---------------------------------------------------------------------- shared observations
 def observation_jobs(specs: list[RunSpec], chunks: int = 1) -> list[tuple]:
     """The observations ``specs`` will read from their stores and that are not stored yet, as
-    jobs ``(data, frame numbers, observe options, dtype)``: one sequence's missing frames split
+    jobs ``(store root, data, frame numbers, observe options, dtype)``: one sequence's missing frames split
     into up to ``chunks`` parts (each part fits the background model once)."""
     from torchtrack.data import load_sequence
     from torchtrack.observe import ObservationStore

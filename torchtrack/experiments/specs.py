@@ -30,7 +30,8 @@ class PaperConfig:
         setups: budgets of the paper's Setup A (equal evaluations) and B (equal Matlab time).
         algorithms: of ``pf``, ``apf``, ``hpso``.
         trials: seeds per (motion, rate, algorithm, setup); trial k uses tracker seed k.
-        frames: frames tracked per run at every rate (the 60 Hz sequence holds steps[-1] x that).
+        frames: frames tracked per run at every rate (the 60 Hz sequence holds steps[-1] x that;
+            30: half a second at 60 Hz, a second at 30 Hz).
         size, views, render_seed, background_frames: of the rendered benchmark sequences.
         budget_scale: the budgets times this (PF/APF particles, HPSO iterations); 1 = the paper.
         hpso_passes: HPSO's hierarchy run this many times a frame with 60 / passes iterations a
@@ -56,7 +57,7 @@ class PaperConfig:
     setups: tuple[str, ...] = SETUPS
     algorithms: tuple[str, ...] = ALGORITHMS
     trials: int = 5
-    frames: int = 60
+    frames: int = 30
     size: tuple[int, int] = (640, 480)
     views: int = 4
     render_seed: int = 0
