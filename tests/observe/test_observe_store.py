@@ -37,6 +37,8 @@ def test_round_trip_is_bit_exact(tmp_path, dtype, quantised):
     assert (back.image_size, back.index, back.foreground_source) == ((96, 128), 3, "background")
     assert store.load(7, index=0).index == 0        # the index in the sequence it is tracked in
     assert not list(store.folder.glob("*.tmp"))
+    with pytest.raises(TypeError, match="expected an Observation"):
+        store.save(8, {"edges": obs.edges})
     if quantised:   # kept as uint8: about a quarter (float32) or an eighth (float64) of the maps
         raw = sum(getattr(obs, n).numel() * getattr(obs, n).element_size() for n in ("edges", "foreground"))
         assert store.path(7).stat().st_size < raw / 2

@@ -3,6 +3,7 @@
     >>> from torchtrack.observe import BackgroundModel, observe
     >>> model = BackgroundModel().fit(plates)            # plates [T, V, C, H, W]  # doctest: +SKIP
     >>> obs = observe(frame, model)                      # edges, foreground [V, 1, H, W]  # doctest: +SKIP
+    >>> ObservationStore("obs").save(frame_number, obs)   # reused by later runs  # doctest: +SKIP
 """
 from torchtrack.observe.background import (
     BackgroundModel,

@@ -117,6 +117,8 @@ class ObservationStore:
     def save(self, number: int, observation: Observation, seconds: float | None = None) -> None:
         """Write source frame ``number``'s observation (whole file or nothing), with the wall
         ``seconds`` it took to compute if given."""
+        if not isinstance(observation, Observation):
+            raise TypeError(f"ObservationStore.save: expected an Observation, got {type(observation).__name__}")
         self.folder.mkdir(parents=True, exist_ok=True)
         d = {"edges": _encode(observation.edges), "foreground": _encode(observation.foreground),
              "image_size": list(observation.image_size), "index": int(observation.index),
