@@ -1,14 +1,14 @@
 # The built-in demo (`python -m torchtrack.run` with no --data): render 20 frames of the
 # built-in walk with the 4-camera default rig at 320x240 and track them with HPSO (the tracking
-# default: the paper's 12 steps and 10 particles, two passes of 30 iterations),
+# default: the paper's 12 steps and 10 particles, three passes of 20 iterations),
 # starting from the rendered sequence's initial pose (demo.init; `--init auto` on the command
 # line makes the demo initialise itself instead). Equivalent to the defaults; spelled out as a
 # starting point.
 algo: hpso
 optim:
   particles: 10
-  inertia_c: 30
-  passes: 2
+  inertia_c: 20
+  passes: 3
 out: runs/demo
 overlays: 3
 tracker:

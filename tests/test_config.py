@@ -181,7 +181,7 @@ PRESETS = {            # file: (optimiser class, evaluations per frame, extra ch
     "pf_setup_b.yaml": (PF, 3000, {"particles": 3000}),
     "apf_setup_a.yaml": (APF, 7200, {"particles": 1440, "layers": 5}),
     "apf_setup_b.yaml": (APF, 3000, {"particles": 600, "layers": 5}),
-    "demo.yaml": (HPSO, 7200, {"particles": 10, "passes": 2}),
+    "demo.yaml": (HPSO, 7200, {"particles": 10, "passes": 3}),
 }
 
 

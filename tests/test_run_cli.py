@@ -189,13 +189,13 @@ def _resolved(argv):
     return run_module.resolve_config(run_module.build_parser().parse_args(argv))
 
 
-def test_hpso_tracks_with_two_passes_unless_told_the_schedule():
-    """``--algo hpso`` alone: the paper's 12 steps twice with 30 iterations (7200 evaluations);
+def test_hpso_tracks_with_three_passes_unless_told_the_schedule():
+    """``--algo hpso`` alone: the paper's 12 steps three times with 20 iterations (7200 evaluations);
     the paper's preset or any explicit schedule field is taken as given."""
     from torchtrack.optim import HPSO
 
     default = _resolved(["--algo", "hpso"]).optim
-    assert default == run_module.HPSO_TRACKING == {"passes": 2, "inertia_c": 30.0}
+    assert default == run_module.HPSO_TRACKING == {"passes": 3, "inertia_c": 20.0}
     assert HPSO(**default).budget == HPSO().budget == 7200
     preset = str(Path(__file__).resolve().parents[1] / "configs" / "hpso.yaml")
     paper = _resolved(["--algo", "hpso", "--config", preset]).optim

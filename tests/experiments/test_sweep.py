@@ -45,9 +45,9 @@ def test_sweep_writes_every_table_and_figure(swept):
     assert {r["algo"] for r in saved["table4"]} == {"pf", "apf", "hpso"}
     assert all(r["mean"] is not None and r["mean"] > r["oracle_mm"] for r in saved["table4"])
     evals = {r["algo"]: r["evaluations_per_frame"] for r in saved["table3"]}
-    assert evals == {"pf": 72.0, "apf": 70.0, "hpso": 240.0}   # HPSO: 2 passes x 12 steps x 1 iteration x 10
+    assert evals == {"pf": 72.0, "apf": 70.0, "hpso": 360.0}   # HPSO: 3 passes x 12 steps x 1 iteration x 10
     hpso = next(r for r in saved["table3"] if r["algo"] == "hpso")
-    assert hpso["budget"]["passes"] == pc.hpso_passes == 2 and "2 x 12 x 1 x 10" in md
+    assert hpso["budget"]["passes"] == pc.hpso_passes == 3 and "3 x 12 x 1 x 10" in md
     assert len(saved["recovery"]) == 3 and all(abs(r["displacement_mm"] - 200.0) < 10 for r in saved["recovery"])
     assert (out / "figures" / "figure3_walk_60hz.png").stat().st_size > 1000
     assert saved["meta"]["observation_seconds_per_frame"] > 0 and "was computed once" in md
@@ -78,7 +78,7 @@ def test_second_invocation_does_no_work_and_resumes_a_partial_run(swept):
 def test_changed_config_is_not_taken_from_the_cache(swept):
     import dataclasses
     pc, data, _ = swept
-    other = dataclasses.replace(pc, budget_scale=0.05)   # every budget differs (HPSO 3 iterations, not 1)
+    other = dataclasses.replace(pc, budget_scale=0.1)    # every budget differs (HPSO 2 iterations, not 1)
     specs = plan_runs(other, data.sequences, data.fps, data.lengths)
     assert all(run_status(s) == "new" for s in specs if s.kind == "track")
 

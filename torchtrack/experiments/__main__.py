@@ -48,7 +48,7 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--views", type=int)
     q.add_argument("--budget-scale", type=float, help="budgets x this (0 < s <= 1)")
     q.add_argument("--hpso-passes", type=int, help="HPSO passes a frame, 60/passes iterations a step "
-                   "(default 2, the tracking default; 1 = the paper's schedule)")
+                   "(default 3, the tracking default; 1 = the paper's schedule)")
     q.add_argument("--no-recovery", action="store_true", help="skip the recovery experiment")
     q.add_argument("--no-autoinit", action="store_true", help="skip the auto-initialisation experiment")
     q.add_argument("--no-observation-cache", action="store_true",

@@ -35,7 +35,7 @@ class PaperConfig:
         size, views, render_seed, background_frames: of the rendered benchmark sequences.
         budget_scale: the budgets times this (PF/APF particles, HPSO iterations); 1 = the paper.
         hpso_passes: HPSO's hierarchy run this many times a frame with 60 / passes iterations a
-            step, the paper's 7200 evaluations (2: the tracking default of
+            step, the paper's 7200 evaluations (3: the tracking default of
             ``python -m torchtrack.run``; 1: the paper's schedule exactly).
         recovery, recovery_limb, recovery_offset_mm: the recovery experiment (60 Hz, Setup A,
             trial 0): mid-sequence the limb's DOFs of the estimate are thrown that far off.

@@ -45,11 +45,12 @@ PARALLEL_STAGES: tuple[tuple[int, ...], ...] = ((0,), (1,), (2,), (3, 5, 7, 8, 1
 
 #: The schedule torchtrack tracks with (``python -m torchtrack.run --algo hpso`` unless the config
 #: sets ``passes`` or ``inertia_c``; the experiments' ``hpso_passes``): the paper's 12 steps and 10
-#: particles run twice a frame with 30 iterations a step - the paper's 7200 evaluations, with the
-#: position and orientation searched again after the limbs. The paper's single pass of 60
+#: particles run three times a frame with 20 iterations a step - the paper's 7200 evaluations, with
+#: the position and orientation searched again after the limbs. The paper's single pass of 60
 #: (``HPSO()``'s defaults) lets the pelvis trail on fast motion (a kick: 40 mm pelvis error against
-#: 16 mm for the filters; the README has the measurements).
-HPSO_TRACKING = MappingProxyType({"passes": 2, "inertia_c": 30.0})
+#: 16 mm for the filters); three passes beat two on 5 of the benchmark's 6 motion/rate cells over 5
+#: trials (the README has the measurements).
+HPSO_TRACKING = MappingProxyType({"passes": 3, "inertia_c": 20.0})
 
 
 @dataclass(frozen=True)
