@@ -117,35 +117,46 @@ def execute(spec: RunSpec, device: torch.device) -> tuple[str, dict]:
 
 
 # ---------------------------------------------------------------------- shared observations
-def observation_jobs(specs: list[RunSpec], chunks: int = 1) -> list[tuple]:
-    """The observations ``specs`` will read from their stores and that are not stored yet, as
-    jobs ``(store root, data, frame numbers, observe options, dtype)``: one sequence's missing frames split
-    into up to ``chunks`` parts (each part fits the background model once)."""
+def _stores(specs: list[RunSpec]) -> list[tuple]:
+    """The observation stores ``specs`` read, as ``(store, data, observe options, dtype, source frame
+    numbers read)``, one per (store root, sequence, options, dtype)."""
     from torchtrack.data import load_sequence
     from torchtrack.observe import ObservationStore
     from torchtrack.run import parse_frames
 
-    wanted: dict[tuple, set[int]] = {}
-    options = {}
+    wanted: dict[tuple, tuple] = {}
     for spec in specs:
         if not spec.observations:
             continue
         cfg = spec.cfg
         key = (spec.observations, cfg.data, repr(cfg.observe), cfg.dtype)
-        options[key] = cfg.observe
-        numbers = load_sequence(cfg.data)[parse_frames(cfg.frames)].frame_numbers
-        wanted.setdefault(key, set()).update(numbers)
+        sequence = load_sequence(cfg.data)
+        if key not in wanted:
+            store = ObservationStore.for_sequence(spec.observations, sequence, cfg.observe, getattr(torch, cfg.dtype))
+            wanted[key] = (store, cfg.data, cfg.observe, cfg.dtype, set())
+        wanted[key][4].update(sequence[parse_frames(cfg.frames)].frame_numbers)
+    return list(wanted.values())
+
+
+def observation_jobs(specs: list[RunSpec], chunks: int = 1) -> list[tuple]:
+    """The observations ``specs`` will read from their stores and that are not stored yet, as
+    jobs ``(store root, data, frame numbers, observe options, dtype)``: one sequence's missing
+    frames split into up to ``chunks`` parts (each part fits the background model once)."""
     jobs = []
-    for key, numbers in wanted.items():
-        root, data, _, dtype = key
-        sequence = load_sequence(data)
-        store = ObservationStore.for_sequence(root, sequence, options[key], getattr(torch, dtype))
+    for store, data, options, dtype, numbers in _stores(specs):
         todo = sorted(n for n in numbers if n not in store)
-        if not todo:
-            continue
         size = max(10, -(-len(todo) // max(1, chunks)))
-        jobs += [(root, data, tuple(todo[i:i + size]), options[key], dtype) for i in range(0, len(todo), size)]
+        jobs += [(str(store.folder.parent), data, tuple(todo[i:i + size]), options, dtype)
+                 for i in range(0, len(todo), size)]
     return jobs
+
+
+def observation_seconds(specs: list[RunSpec]) -> float | None:
+    """Mean wall time it took to compute the stored observations ``specs`` read (None: none stored
+    with a time)."""
+    seconds = [store.seconds(n) for store, *_, numbers in _stores(specs) for n in sorted(numbers)]
+    seconds = [float(x) for x in seconds if x is not None]
+    return sum(seconds) / len(seconds) if seconds else None
 
 
 def store_observations(job) -> tuple[str, int, float]:

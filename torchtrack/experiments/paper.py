@@ -9,30 +9,11 @@ import torch
 
 from .analysis import build_results
 from .data import prepare_data
-from .execute import barrier, distributed, execute_all, finish_distributed, gather_metrics, run_status
+from .execute import (barrier, distributed, execute_all, finish_distributed, gather_metrics, observation_seconds,
+                      run_status)
 from .report import write_report
 from .specs import PaperConfig, plan_runs
 from .truth import truth_check
-
-
-def _observation_seconds(specs) -> float | None:
-    """Mean wall time of computing one stored observation of the sweep's stores (None: none)."""
-    from torchtrack.data import load_sequence
-    from torchtrack.observe import ObservationStore
-
-    folders = {}
-    for s in specs:
-        key = (s.observations, s.cfg.data, repr(s.cfg.observe), s.cfg.dtype)
-        if s.observations and key not in folders:
-            folders[key] = ObservationStore.for_sequence(s.observations, load_sequence(s.cfg.data), s.cfg.observe,
-                                                         getattr(torch, s.cfg.dtype)).folder
-    seconds = []
-    for folder in set(folders.values()):
-        for path in sorted(folder.glob("frame_*.pt")):
-            value = torch.load(path, weights_only=True).get("seconds")
-            if value is not None:
-                seconds.append(float(value))
-    return sum(seconds) / len(seconds) if seconds else None
 
 
 def run_paper(pc: PaperConfig, device: torch.device, workers: int = 1, threads: int | None = None,
@@ -66,7 +47,7 @@ def run_paper(pc: PaperConfig, device: torch.device, workers: int = 1, threads: 
                 "sequences": list(pc.sequences), "steps": list(pc.steps), "setups": list(pc.setups),
                 "algorithms": list(pc.algorithms), "settings": list(pc.settings), "device": str(device),
                 "threads": threads, "workers": workers, "world_size": world, "runs": len(specs),
-                "observation_seconds_per_frame": _observation_seconds(specs),
+                "observation_seconds_per_frame": observation_seconds(specs),
                 "cached_runs": cached,
                 "run_seconds": sum(float(m["summary"].get("wall_seconds") or 0.0) for m in metrics.values() if m),
                 "wall_seconds": time.perf_counter() - t0}

@@ -8,8 +8,8 @@ different options never share a folder. Runs in several processes may share a st
 written whole (a temporary file renamed into place), so a reader sees a complete file or none.
 
 The maps are stored losslessly and compactly: a map whose values are all ``k / s`` for an
-integer ``k`` in 0..255 (``s`` = 255 for the framework's edge maps, 2 for foreground masks in
-{0, 0.5, 1}, 1 for binary masks) is kept as uint8 with its scale, and decoded by the same
+integer ``k`` in 0..255 (``s`` = 255 for the framework's edge maps and binary masks, 2 for
+foreground masks in {0, 0.5, 1}) is kept as uint8 with its scale, and decoded by the same
 division, so a loaded map equals the computed one bit for bit (checked when writing; other maps
 are kept as they are).
 """
@@ -31,7 +31,7 @@ __all__ = ["ObservationStore", "OBSERVATION_FORMAT"]
 #: Bump when the observation's computation or the file layout changes (old stores are not reused).
 OBSERVATION_FORMAT = 1
 
-_SCALES = (255.0, 2.0, 1.0)
+_SCALES = (255.0, 2.0)
 
 
 def _encode(x: torch.Tensor) -> dict:

@@ -274,6 +274,7 @@ class Tracker:
     def fit_background(self, sequence) -> None:
         """Learn the background model from the sequence's empty-scene plates (if it has no masks)."""
         from torchtrack.observe import BackgroundModel
+        self._unfitted = None
         if sequence.has_masks or sequence.background is None:
             self.background = None
             return
@@ -291,8 +292,7 @@ class Tracker:
     def observe(self, frame):
         from torchtrack.observe import observe
         if frame.masks is None and self.background is None and self._unfitted is not None:
-            sequence, self._unfitted = self._unfitted, None
-            self.fit_background(sequence)
+            self.fit_background(self._unfitted)
         if frame.masks is None and self.background is None:
             raise ValueError("frame has no masks and no background model was fitted: the sequence "
                              "needs masks or empty-scene plates (Tracker.fit_background)")
@@ -301,7 +301,11 @@ class Tracker:
                        edge_threshold=oc.edge_threshold, exact_edges=oc.exact_edges)
 
     def _store(self, sequence):
-        """The :class:`~torchtrack.observe.ObservationStore` of ``sequence`` (None: no store)."""
+        """The :class:`~torchtrack.observe.ObservationStore` of ``sequence`` (None: no store).
+        Until a background model is fitted, :meth:`observe` fits one from ``sequence``'s plates
+        when a frame first has to be computed."""
+        if self.background is None and self._unfitted is None:
+            self._unfitted = sequence
         store = self.observations
         if store is not None and not hasattr(store, "load"):
             from torchtrack.observe import ObservationStore
@@ -323,10 +327,7 @@ class Tracker:
     def observation(self, sequence, t: int):
         """Frame ``t``'s observation of ``sequence``: read from :attr:`observations` where it is
         there, else computed (and stored); the background model is fitted when first needed."""
-        store = self._store(sequence)
-        if self.background is None and self._unfitted is None:
-            self._unfitted = sequence
-        return self._observation(sequence, t, store)
+        return self._observation(sequence, t, self._store(sequence))
 
     def store_observations(self, sequence, frames=None) -> int:
         """Compute the observations of ``frames`` (indices of ``sequence``, default all) that
@@ -337,8 +338,6 @@ class Tracker:
                              "(Tracker(..., observations=ObservationStore or folder))")
         frames = list(range(len(sequence))) if frames is None else list(frames)
         todo = [t for t in frames if sequence.frame_numbers[t] not in store]
-        if todo and self.background is None:
-            self._unfitted = sequence
         for t in todo:
             self._observation(sequence, t, store)
         return len(todo)
@@ -604,11 +603,8 @@ class Tracker:
         from tqdm import tqdm
 
         store = self._store(sequence)
-        if self.background is None:     # with a store: fitted by observe() when first needed
-            if store is None:
-                self.fit_background(sequence)
-            else:
-                self._unfitted = sequence
+        if store is None and self.background is None:   # with a store: when a frame must be computed
+            self.fit_background(sequence)
         frames = list(range(len(sequence))) if frames is None else list(frames)
         gt = sequence.ground_truth
         previous_pose, state = start_state if start_state is not None else (None, None)
