@@ -13,6 +13,7 @@ import pytest
 import torch
 
 from torchtrack.body import BodyModel, default_limits
+from torchtrack import native
 from torchtrack.likelihood import PoseCost, fused, op
 from torchtrack.likelihood.trapezoids import guard_trapezoids
 
@@ -398,8 +399,8 @@ def test_backend_validation_and_selection(scene):
 
 
 def _fresh_op_state(monkeypatch):
-    monkeypatch.setattr(op, "_loaded", False)
-    monkeypatch.setattr(op, "_failed", None)
+    monkeypatch.setattr(native, "_loaded", False)
+    monkeypatch.setattr(native, "_failed", None)
     monkeypatch.setattr(torch.ops, "torchtrack", type("NoOps", (), {})())  # as if never loaded
 
 
@@ -437,12 +438,12 @@ def test_compiler_error_falls_back_in_a_fresh_process(tmp_path):
                    "exec c++ \"$@\"\n")
     cxx.chmod(0o755)
     code = ("import warnings, torch\n"
-            "from torchtrack.likelihood import op\n"
+            "from torchtrack import native\nfrom torchtrack.likelihood import op\n"
             "with warnings.catch_warnings(record=True) as w:\n"
             "    warnings.simplefilter('always')\n"
             "    print(op.available(), op.available())\n"
             "print(sum('pose_cost is unavailable' in str(x.message) for x in w))\n"
-            "print(repr(op._failed))\n")
+            "print(repr(native._failed))\n")
     env = {**os.environ, "CXX": str(cxx), "TORCH_EXTENSIONS_DIR": str(tmp_path / "ext"),
            "PYTHONPATH": str(ROOT)}
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
@@ -455,23 +456,23 @@ def test_compiler_error_falls_back_in_a_fresh_process(tmp_path):
 
 def test_source_hash_keys_the_build(monkeypatch, tmp_path):
     """The build's name is keyed by the sources and flags: an edited header rebuilds."""
-    key = op._source_key(op._CFLAGS)
-    assert key == op._source_key(op._CFLAGS) and key != op._source_key(op._CFLAGS + ["-g"])
-    for name in op.SOURCES:
-        (tmp_path / name).write_bytes((op.CSRC / name).read_bytes())
-    monkeypatch.setattr(op, "CSRC", tmp_path)
-    assert op._source_key(op._CFLAGS) == key
+    key = native._source_key(native._CFLAGS)
+    assert key == native._source_key(native._CFLAGS) and key != native._source_key(native._CFLAGS + ["-g"])
+    for name in native.SOURCES:
+        (tmp_path / name).write_bytes((native.CSRC / name).read_bytes())
+    monkeypatch.setattr(native, "CSRC", tmp_path)
+    assert native._source_key(native._CFLAGS) == key
     with open(tmp_path / "sampling.h", "a") as f:
         f.write("\n// edited\n")
-    assert op._source_key(op._CFLAGS) != key
+    assert native._source_key(native._CFLAGS) != key
 
 
 def test_sources_ship_with_the_package():
     """The operator's sources exist and are listed as package data (built at first use)."""
     data = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]
     patterns = data["torchtrack"]
-    for name in op.SOURCES:
-        assert (op.CSRC / name).is_file()
+    for name in native.SOURCES:
+        assert (native.CSRC / name).is_file()
         assert any(Path("csrc", name).match(p) for p in patterns), (name, patterns)
 
 

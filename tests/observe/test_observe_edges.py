@@ -144,3 +144,41 @@ def test_fast_mode_close_on_random_images(dtype):
 def test_bad_input(images, kwargs, error):
     with pytest.raises(error, match="expected"):
         edge_map(images, **kwargs)
+
+
+needs_op = pytest.mark.skipif(not __import__("torchtrack.native").native.available(),
+                              reason="the C++ operators could not be built")
+
+
+@needs_op
+def test_operator_grey_levels_equal_to_grey255():
+    """The operator's grey levels are to_grey255's, ties (k + 0.5) / 255 and clipping included."""
+    g = torch.Generator().manual_seed(3)
+    x = torch.rand(2, 3, 64, 96, generator=g)
+    x[0, :, 0, :] = (torch.arange(96) + 0.5).div(255).expand(3, 96)      # exact ties
+    x[1, :, 0, :6] = torch.tensor([-0.2, 0.0, 1.0, 1.3, 0.5 / 255, 254.5 / 255]).expand(3, 6)
+    assert torch.equal(torch.ops.torchtrack.grey_levels(x), to_grey255(x))
+    assert torch.equal(torch.ops.torchtrack.grey_levels(x[:, :1]), to_grey255(x[:, :1]))
+
+
+@needs_op
+@pytest.mark.parametrize("shape", [(4, 3, 120, 160), (2, 1, 31, 17), (1, 3, 7, 7), (3, 3, 64, 9)])
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_operator_equals_the_torch_passes(shape, dtype):
+    """The C++ edge map is the torch reference's bit for bit (float32 images go in whole, other
+    dtypes as grey levels)."""
+    g = torch.Generator().manual_seed(sum(shape))
+    x = torch.nn.functional.avg_pool2d(torch.rand(shape, generator=g), 3, 1, 1).to(dtype)
+    for threshold in (16.0, 3.5):
+        assert torch.equal(edge_map(x, threshold), edge_map(x, threshold, native_ok=False))
+
+
+@needs_op
+def test_operator_checks_its_inputs():
+    taps = torch.tensor(FRAMEWORK_GAUSSIAN, dtype=torch.float32)
+    with pytest.raises(RuntimeError, match="expected grey levels"):
+        torch.ops.torchtrack.edge_map_exact(torch.zeros(2, 2, 9, 9), 1024, taps)
+    with pytest.raises(RuntimeError, match="k taps <= its sides"):
+        torch.ops.torchtrack.edge_map_exact(torch.zeros(1, 1, 5, 9), 1024, taps)
+    with pytest.raises(RuntimeError, match="k odd"):
+        torch.ops.torchtrack.edge_map_exact(torch.zeros(1, 1, 9, 9), 1024, taps[:6])

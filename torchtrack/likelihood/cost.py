@@ -34,6 +34,8 @@ from torchtrack.body.geometry import pair_constants, penetration_depth, self_int
 from torchtrack.body.model import BodyModel, BodyState, check_pose
 from torchtrack.cameras import Cameras
 
+from torchtrack import native
+
 from . import fused, op
 from .samples import foreground_points  # noqa: F401  (re-exported)
 from .samples import SampleSet, sample_points
@@ -331,7 +333,7 @@ class PoseCost(nn.Module):
                                  f"(got {device.type}, {dtype}, lookup={lookup!r}); use backend='torch'")
             if not op.available():
                 raise RuntimeError("PoseCost: backend='native' needs the C++ operator, which could not be "
-                                   f"built ({op._failed}); use backend='auto' to fall back to the torch path")
+                                   f"built ({native.failure()}); use backend='auto' to fall back to the torch path")
         if backend == "auto":
             backend = "native" if native_ok and op.available() else "torch"
         self.backend = backend

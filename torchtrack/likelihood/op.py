@@ -1,7 +1,8 @@
 """The likelihood as one torch operator, ``torch.ops.torchtrack.pose_cost`` (CPU).
 
 The operator (``torchtrack/csrc/pose_cost.cpp``; ``pose_cost_total`` returns the total alone,
-what ``PoseCost.forward`` calls) computes the WHOLE cost of N particles in one call, straight from the particles: forward kinematics, the geometry test, the outline
+what ``PoseCost.forward`` calls) computes the WHOLE cost of N particles in one call, straight from the
+particles: forward kinematics, the geometry test, the outline
 trapezoids and their projection, the guard, the edge and silhouette sums, the two-way
 silhouette term and the total, from constants packed once by :func:`pack_cost`
 (``PoseCost(backend="native")``, the CPU default). It follows the torch path operation by
@@ -16,36 +17,21 @@ bit-exact rounding: it uses fused multiply-adds and agrees with the torch path t
 The projection, the segment counts and the sums run with AVX-512 where the CPU has it and give
 the same bits as the baseline code (:func:`simd`).
 
-The sources are built at first use with :func:`torch.utils.cpp_extension.load` (the system's
-C++ compiler, ``$CXX`` or ``c++``, and ninja; 10-30 s on two cores) into the torch
-extensions cache (``$TORCH_EXTENSIONS_DIR``, default ``~/.cache/torch_extensions``), under a
-name keyed by a hash of the sources and flags, so that an edited source rebuilds and later
-processes load the cached library. The operator runs in parallel over particles (OpenMP,
-``torch.get_num_threads()`` threads) when N >= 32. Nothing requires it: where no compiler is
-found or the build fails, :func:`available` is False, with ONE warning per process, and the
-cost uses the torch path.
+The library is built at first use (:mod:`torchtrack.native`). The operator runs in parallel
+over particles (OpenMP, ``torch.get_num_threads()`` threads) when N >= 32. Nothing requires
+it: where it cannot be built, :func:`available` is False, with ONE warning per process, and
+the cost uses the torch path.
 """
 from __future__ import annotations
 
-import hashlib
-import os
-import shutil
-import warnings
 from dataclasses import dataclass
-from pathlib import Path
 
 import torch
 
-from .samples import MAX_SEGMENTS
+from torchtrack import native
+from torchtrack.native import available  # noqa: F401 - the likelihood's callers ask op.available()
 
-#: The operator's sources: ``pose_cost.cpp`` and the headers it includes.
-CSRC = Path(__file__).resolve().parent.parent / "csrc"
-SOURCES = ("pose_cost.cpp", "pose_cost.h", "geometry.h", "dispatch.h", "lanes.h", "sampling.h", "coverage.h")
-_CFLAGS = ["-O3", "-ffp-contract=off", "-fno-fast-math", "-fno-trapping-math", "-fno-math-errno", "-Wno-psabi"]
-_OPENMP = ["-fopenmp"]
-#: The measured slowdown of the torch path against the operator (float32, one thread, 4 views
-#: 640x480, ``scripts/bench_likelihood.py``), for the fallback's warning.
-TORCH_SLOWDOWN = "about 40-50x slower (20x with the two-way term)"
+from .samples import MAX_SEGMENTS
 
 #: The packed header (the operator's ``Header`` enum in ``pose_cost.h``, same order): a layout
 #: tag, the dimensions, then the start of each int64 table in ``ints`` and of each float64
@@ -63,80 +49,13 @@ _REAL_TABLES = HEADER[16:]
 _MAX_FRAMES = _MAX_CONES = 32       # pose_cost.h MAX_FRAMES, MAX_CONES
 REJECT_INVALID, BIDIRECTIONAL = 1, 2   # the operator's flags
 
-_loaded = False
-_failed: str | None = None
-
-
-def _source_key(flags: list[str]) -> str:
-    h = hashlib.sha256()
-    for name in SOURCES:
-        h.update(name.encode())
-        h.update((CSRC / name).read_bytes())
-    h.update(" ".join(flags).encode())
-    h.update(torch.__version__.encode())
-    return h.hexdigest()[:16]
-
-
-def _build() -> None:
-    """Build (or load from the cache) the operator library and load it into torch."""
-    from torch.utils import cpp_extension
-
-    cxx = os.environ.get("CXX", "c++")
-    if shutil.which(cxx) is None:
-        raise RuntimeError(f"no C++ compiler: {cxx!r} (from $CXX, default 'c++') is not on the PATH")
-    cpp_extension.verify_ninja_availability()
-    errors = []
-    for extra in (_OPENMP, []):                      # OpenMP if the compiler has it
-        flags = _CFLAGS + extra
-        name = f"torchtrack_pose_cost_{_source_key(flags)}"
-        try:
-            cpp_extension.load(name=name, sources=[str(CSRC / "pose_cost.cpp")],
-                               extra_include_paths=[str(CSRC)], extra_cflags=flags,
-                               extra_ldflags=extra, is_python_module=False, verbose=False)
-            if errors:
-                warnings.warn(f"torchtrack.likelihood: the C++ operator was built without OpenMP "
-                              f"(one thread) because the OpenMP build failed ({errors[0]})",
-                              RuntimeWarning, stacklevel=3)
-            return
-        except Exception as exc:  # noqa: BLE001 - a compiler error, a missing tool
-            errors.append(f"{type(exc).__name__}: {str(exc).strip()[-300:]}")
-    raise RuntimeError(errors[0])
-
-
-def available() -> bool:
-    """Whether the operator is loaded (building it on first call); never raises.
-
-    Where it cannot be built, warns once (why, and how much slower the torch path is).
-    """
-    global _loaded, _failed
-    if not _loaded and _failed is None:
-        if hasattr(torch.ops.torchtrack, "pose_cost"):          # loaded by another copy
-            _loaded = True
-        else:
-            try:
-                _build()
-                _loaded = True
-            except Exception as exc:  # noqa: BLE001 - any failure means: use the torch path
-                _failed = f"{type(exc).__name__}: {exc}"
-                warnings.warn(f"torchtrack.likelihood: the C++ operator torchtrack::pose_cost is "
-                              f"unavailable ({_failed}); PoseCost uses the torch path on the CPU, "
-                              f"{TORCH_SLOWDOWN} (a C++ compiler and ninja make it available)",
-                              RuntimeWarning, stacklevel=2)
-    return _loaded
-
-
-def _require() -> None:
-    if not available():
-        raise RuntimeError(f"the C++ operator torchtrack::pose_cost is unavailable: {_failed}")
-
-
 def simd(mode: str = "") -> str:
     """Which kernels of the projection, segment counts and sums run, ``"avx512"`` or
     ``"scalar"`` (the baseline code; both give the same bits); ``mode`` ``"scalar"``,
     ``"avx512"`` or ``"auto"`` selects one first (process-wide; the environment variable
     ``TORCHTRACK_SIMD=scalar`` does so at load). The two-way term's inner loop always takes the
     widest variant the CPU has (with fused multiply-adds where it has them)."""
-    _require()
+    native.require()
     return torch.ops.torchtrack.simd(mode)
 
 
@@ -309,7 +228,7 @@ def pose_cost(pack: CostPack, particles: torch.Tensor, *, reject_invalid: bool =
         rounded in the particles' dtype as the torch path adds them) in the particles' dtype;
         a mean is 1 where its count is 0.
     """
-    _require()
+    native.require()
     if bidirectional and not pack.has_points:
         raise ValueError("pose_cost: bidirectional needs a pack with foreground points")
     flags = (REJECT_INVALID if reject_invalid else 0) | (BIDIRECTIONAL if bidirectional else 0)
@@ -335,7 +254,7 @@ def trapezoid_sums(traps: torch.Tensor, edge_err: torch.Tensor, sil_err: torch.T
         [N, 6] float64 (edge mean, silhouette mean, edge error sum, edge count, silhouette
         error sum, silhouette count); a mean is 1 where its count is 0.
     """
-    _require()
+    native.require()
     H, W = edge_err.shape[-2:]
     m = float(max(H, W)) if margin is None else float(margin)
     return torch.ops.torchtrack.trapezoid_sums(traps, edge_err, sil_err, float(edge_step),

@@ -26,6 +26,8 @@ import math
 import kornia.filters as KF
 import torch
 
+from torchtrack import native
+
 __all__ = [
     "FRAMEWORK_GAUSSIAN",
     "FRAMEWORK_EDGE_THRESHOLD",
@@ -148,8 +150,13 @@ def edge_map(
     threshold: float = FRAMEWORK_EDGE_THRESHOLD,
     kernel: tuple[float, ...] | torch.Tensor = FRAMEWORK_GAUSSIAN,
     exact: bool = True,
+    native_ok: bool = True,
 ) -> torch.Tensor:
     """The framework's smoothed edge map, batched over views.
+
+    On the CPU the exact map comes from the C++ operator ``torchtrack::edge_map_exact`` (the
+    same bits, several times faster) where it is available (:mod:`torchtrack.native`), else
+    from the torch passes below, which are its reference.
 
     Args:
         images: [V, C, H, W] float in [0, 1], C = 1 (grey) or 3 (RGB; BT.601 luma, see
@@ -160,6 +167,7 @@ def edge_map(
         exact: True reproduces the framework bit for bit (float32, tap by tap, truncation after
             each pass); False uses kornia's filters (faster on large batches; at most 1 grey
             level off on at most 0.1 % of the pixels).
+        native_ok: False forces the torch passes (the reference the operator is tested against).
 
     Returns:
         [V, 1, H, W] edge map ``uint8 value / 255`` in [0, 1], in the images' dtype and device.
@@ -176,6 +184,12 @@ def edge_map(
             f"expected a kernel no longer than the image side, got {taps.shape[0]} taps for "
             f"images {list(images.shape[-2:])}"
         )
+    if exact and native_ok and images.device.type == "cpu" and native.available():
+        # float32 images go in whole (the grey levels are computed in the operator, the same
+        # numbers as to_grey255's); other dtypes as to_grey255's levels
+        image = images if images.dtype == torch.float32 else to_grey255(images)
+        limit = math.ceil(64.0 * float(threshold))
+        return torch.ops.torchtrack.edge_map_exact(image, limit, taps).to(images.dtype) / 255.0
     grey = to_grey255(images)
     if exact:
         binary = sobel_edges(grey, threshold).to(torch.float32)
