@@ -115,3 +115,31 @@ def test_a_fully_cached_invocation_says_so(swept):
     assert again["meta"]["run_seconds"] > 0
     assert "runs taken from earlier invocations" in (Path(pc.out) / "report.md").read_text()
     assert again["table4"] == first["table4"]
+
+
+def test_median_background_model_from_the_plates(swept):
+    """``observe.background_model="median"`` learns the single-colour model of the sequence's
+    plates; against the rendered frames' true masks its foreground is about as good as the
+    mixture model's."""
+    from dataclasses import replace
+
+    from torchtrack.body import BodyModel
+    from torchtrack.data import load_sequence
+    from torchtrack.observe import ObserveSettings
+    from torchtrack.observe.plate import RecordingBackground
+    from torchtrack.track import Tracker
+    pc, data, _ = swept
+    seq = load_sequence(data.sequences["walk"])
+    iou = {}
+    for name in ("mixture", "median"):
+        tracker = Tracker(BodyModel(seq.body_shape), seq.cameras, None,
+                          observe_config=ObserveSettings(background_model=name))
+        tracker.fit_background(seq)
+        assert isinstance(tracker.background, RecordingBackground) == (name == "median")
+        inter = union = 0
+        for t in range(1, pc.frames):
+            fg = tracker.observe(replace(seq[t], masks=None)).foreground > 0.75
+            truth = seq.ground_truth_masks(t) > 0.5
+            inter, union = inter + (fg & truth).flatten(1).sum(1), union + (fg | truth).flatten(1).sum(1)
+        iou[name] = inter / union
+    assert bool((iou["median"] > 0.7).all()) and float(iou["median"].mean()) > float(iou["mixture"].mean()) - 0.05, iou

@@ -193,6 +193,21 @@ def test_dilate_erode_equal_square_pooling_of_the_replicated_map(size):
     assert torch.equal(dilate(x, size), pool(x))
     assert torch.equal(erode(x, size), -pool(-x))
     assert dilate(x, size).shape == x.shape
+    b = x[1:2] > 0.5                                       # bool masks stay bool, same values
+    assert dilate(b, size).dtype == torch.bool and torch.equal(dilate(b, size).float(), pool(b.float()))
+    assert torch.equal(erode(b, size).float(), -pool(-b.float()))
+
+
+def test_connected_components_on_a_device_stay_on_it(device):
+    """On a non-CPU device the labels come from the torch union-find there (no host copy), the
+    same labels as scipy's on the CPU."""
+    gen = torch.Generator().manual_seed(9)
+    masks = torch.rand(2, 1, 40, 45, generator=gen) < 0.45
+    from torchtrack.observe.morphology import connected_components_torch
+    assert torch.equal(connected_components_torch(masks), connected_components(masks))
+    on = masks.to(device)
+    labels = connected_components(on)
+    assert labels.device.type == device.type and torch.equal(labels.cpu(), connected_components(masks))
 
 
 def test_connected_components_hand_example():

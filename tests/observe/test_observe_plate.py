@@ -89,3 +89,33 @@ def test_sample_count_keeps_within_the_memory_budget():
     assert RecordingBackground.sample_count(Seq(), PlateSettings(samples=10)) == 10
     with pytest.raises(ValueError, match="memory_mb"):
         PlateSettings(memory_mb=0)
+
+
+def test_median_model_of_plates_finds_a_moving_square():
+    """``background_model="median"``: the plates' per-pixel median and noise level find a bright
+    square (IoU > 0.9), leave the empty plate background, and keep the largest blob if asked."""
+    gen = torch.Generator().manual_seed(4)
+    V, H, W = 2, 40, 56
+    base = 0.25 + 0.5 * torch.rand(V, 3, H, W, generator=gen)
+    plates = (base + 0.02 * torch.randn(8, V, 3, H, W, generator=gen)).clamp(0, 1)
+    model = RecordingBackground.from_plates(plates, PlateSettings(keep_largest=1))
+    assert model.activity is None and bool(model.known.all())
+    frame = (base + 0.02 * torch.randn(V, 3, H, W, generator=gen)).clamp(0, 1)
+    truth = torch.zeros(V, 1, H, W, dtype=torch.bool)
+    truth[:, :, 10:24, 12:26] = True
+    speck = torch.zeros_like(truth)
+    speck[:, :, 32:36, 44:48] = True                            # a second, smaller blob
+    shown = torch.where(truth | speck, torch.full_like(frame, 0.95), frame)
+    fg = model.foreground(shown) > 0.5
+    iou = (fg & truth).flatten(1).sum(1) / (fg | truth).flatten(1).sum(1)
+    assert bool((iou > 0.9).all()), iou
+    assert not bool((fg & speck).any())
+    assert float(model.foreground(frame).mean()) < 0.005
+    with pytest.raises(ValueError, match="expected at least one plate"):
+        RecordingBackground.from_plates(torch.zeros(0, V, 3, H, W))
+
+
+def test_background_model_setting_is_checked_and_used(tmp_path):
+    from torchtrack.observe import ObserveSettings
+    with pytest.raises(ValueError, match="observe.background_model: expected one of mixture, median"):
+        ObserveSettings(background_model="mog")

@@ -16,12 +16,16 @@ __all__ = ["clean_mask", "connected_components", "connected_components_torch", "
 def connected_components(mask: torch.Tensor, max_iterations: int = 10_000) -> torch.Tensor:
     """8-connected components of binary masks [V, 1, H, W] -> int64 labels (-1 on background).
 
-    Uses ``scipy.ndimage.label`` on the host (a few milliseconds per view) and relabels to this
-    module's convention (each blob's label is its smallest flat pixel index); the pure-torch
-    union-find :func:`connected_components_torch` gives identical labels on the device.
+    CPU masks are labelled by ``scipy.ndimage.label`` (well under a millisecond per coarse view)
+    and relabelled to this module's convention (each blob's label is its smallest flat pixel
+    index); masks on another device (CUDA) by the pure-torch union-find
+    :func:`connected_components_torch` on that device, with identical labels and no copy to the
+    host.
     """
     if mask.dim() != 4 or mask.shape[1] != 1:
         raise ValueError(f"expected mask [V, 1, H, W], got {list(mask.shape)}")
+    if mask.device.type != "cpu":
+        return connected_components_torch(mask, max_iterations)
     try:
         from scipy import ndimage
     except ImportError:                                   # pragma: no cover - scipy is a dependency
@@ -115,30 +119,54 @@ def filter_blobs(mask: torch.Tensor, min_area: int = 0, keep_largest: int | None
     return keep.gather(1, slot).view(v, 1, h, w)
 
 
-def dilate(x: torch.Tensor, size: int) -> torch.Tensor:
-    """Binary/grey dilation with a square ``size`` x ``size`` element, [V, 1, H, W].
+def _pad_replicate(x: torch.Tensor, lo: int, hi: int, dim: int) -> torch.Tensor:
+    """``x`` with its first and last slices along ``dim`` repeated ``lo`` and ``hi`` times (any
+    dtype, bool included)."""
+    n = x.shape[dim]
+    parts = [x.narrow(dim, 0, 1).expand(*[lo if d == dim % x.dim() else -1 for d in range(x.dim())])] if lo else []
+    parts.append(x)
+    if hi:
+        parts.append(x.narrow(dim, n - 1, 1).expand(*[hi if d == dim % x.dim() else -1 for d in range(x.dim())]))
+    return torch.cat(parts, dim)
 
-    The element is separable: a running maximum over ``size`` shifted rows, then columns, of the
-    edge-replicated map (the same values as ``size`` x ``size`` max-pooling of the padded map,
-    several times faster on the CPU).
-    """
-    if size <= 1:
-        return x
+
+def _running(x: torch.Tensor, size: int, reduce) -> torch.Tensor:
+    """The running ``reduce`` (max or min) over ``size`` x ``size`` squares of the edge-replicated
+    map, one separable pass a dimension. Each pass doubles its window (1, 2, 4, ... up to the
+    largest power of two ``w <= size``) and combines two overlapping windows of ``w`` into one
+    of ``size``: about ``log2(size) + 1`` elementwise ops instead of ``size - 1`` (max and min
+    are exact, so the values equal the plain running maximum's)."""
     lo, hi = size // 2, size - 1 - size // 2
     for dim in (-1, -2):
         n = x.shape[dim]
-        pad = (lo, hi, 0, 0) if dim == -1 else (0, 0, lo, hi)
-        padded = torch.nn.functional.pad(x, pad, mode="replicate")
-        out = padded.narrow(dim, 0, n).clone()
-        for i in range(1, size):
-            torch.maximum(out, padded.narrow(dim, i, n), out=out)
-        x = out
+        cur = _pad_replicate(x, lo, hi, dim)             # length n + size - 1
+        w = 1
+        while 2 * w <= size:                             # cur[i] = reduce of the padded [i, i + 2w)
+            length = cur.shape[dim] - w
+            cur = reduce(cur.narrow(dim, 0, length), cur.narrow(dim, w, length))
+            w *= 2
+        x = reduce(cur.narrow(dim, 0, n), cur.narrow(dim, size - w, n))
     return x
 
 
+def dilate(x: torch.Tensor, size: int) -> torch.Tensor:
+    """Binary (bool) or grey dilation with a square ``size`` x ``size`` element, [V, 1, H, W].
+
+    The element is separable: a running maximum along the rows, then the columns, of the
+    edge-replicated map (the same values as ``size`` x ``size`` max-pooling of the padded map,
+    several times faster on the CPU; bool masks stay bool, 1 byte a pixel). Plain tensor ops:
+    no host round trip on any device.
+    """
+    if size <= 1:
+        return x
+    return _running(x, int(size), torch.logical_or if x.dtype == torch.bool else torch.maximum)
+
+
 def erode(x: torch.Tensor, size: int) -> torch.Tensor:
-    """Erosion with a square element (min-pooling), [V, 1, H, W]."""
-    return -dilate(-x, size)
+    """Erosion with a square element (the running minimum), [V, 1, H, W], bool or grey."""
+    if size <= 1:
+        return x
+    return _running(x, int(size), torch.logical_and if x.dtype == torch.bool else torch.minimum)
 
 
 def _coarse(mask: torch.Tensor, factor: int) -> torch.Tensor:
@@ -227,16 +255,14 @@ def clean_mask(
     Returns:
         [V, 1, H, W] bool.
     """
-    out = mask.bool()
     close_kernel = kernel_size if close_kernel is None else close_kernel
-    x = out.float()
-    # Square flat elements: opening and closing as min/max pooling (equal to kornia.morphology
-    # with a square kernel, and far faster on the CPU).
+    out = mask > 0.5 if mask.is_floating_point() else mask.bool()
+    # Square flat elements: opening and closing as running minima and maxima on the bool mask
+    # (equal to kornia.morphology with a square kernel, and far faster on the CPU).
     if kernel_size > 1:
-        x = dilate(erode(x, kernel_size), kernel_size)
+        out = dilate(erode(out, kernel_size), kernel_size)
     if close_kernel > 1:
-        x = erode(dilate(x, close_kernel), close_kernel)
-    out = x > 0.5
+        out = erode(dilate(out, close_kernel), close_kernel)
     if min_area > 0:
         out = filter_blobs(out, min_area, None)
     if keep_largest is not None:

@@ -51,8 +51,9 @@ class PlateSettings:
             hue kept within ``shadow_chroma``) and report them as background.
         shadow_low, shadow_high: brightness ratio range of a shadow.
         shadow_chroma: largest change of normalised colour (``x / |x|``) of a shadow.
-        morph_kernel, close_kernel, fill_holes: clean-up of the binary mask (opening, closing,
-            hole filling), as :func:`~torchtrack.observe.background.clean_mask`.
+        morph_kernel, close_kernel, fill_holes, keep_largest: clean-up of the binary mask
+            (opening, closing, hole filling, the largest blobs kept per view, 0: all), as
+            :func:`~torchtrack.observe.morphology.clean_mask`.
         active_share, active_value: background pixels where at least ``active_share`` of the
             samples differed from the plate (someone moved there, so the plate may hold a ghost
             of them) get the foreground value ``active_value`` (0.5: ambiguous) instead of 0;
@@ -74,6 +75,7 @@ class PlateSettings:
     morph_kernel: int = 3
     close_kernel: int = 5
     fill_holes: bool = True
+    keep_largest: int = 0
     active_share: float = 0.15
     active_value: float = 0.5
 
@@ -261,6 +263,26 @@ class RecordingBackground:
                                                        method=settings.method, tolerance=settings.tolerance)
         return cls(plate.to(dtype), noise.to(dtype), known, settings, activity.to(dtype))
 
+    @classmethod
+    def from_plates(cls, plates, settings: PlateSettings = PlateSettings(), *, device=None,
+                    dtype=torch.float32) -> "RecordingBackground":
+        """The single-colour model of empty-scene plates: every plate's pixel is background, so
+        the plate is their per-pixel median and nothing is ambiguous (``active_value`` unused).
+
+        Args:
+            plates: [T, V, C, H, W] images in [0, 1], or a :class:`~torchtrack.data.Sequence`
+                of empty-scene frames; T >= 1.
+        """
+        if not isinstance(plates, torch.Tensor):
+            plates = torch.stack([plates[t].images for t in range(len(plates))]) if len(plates) else None
+        if plates is None or plates.dim() != 5 or plates.shape[0] < 1:
+            shape = None if plates is None else list(plates.shape)
+            raise ValueError(f"RecordingBackground.from_plates: expected at least one plate [T, V, C, H, W], got {shape}")
+        stack = (plates.to(device=device) * 255).round().clamp(0, 255).to(torch.uint8)
+        plate, noise, known, _ = estimate_plate(stack, None, min_known=1.0 / stack.shape[0],
+                                                method=settings.method, tolerance=settings.tolerance)
+        return cls(plate.to(dtype), noise.to(dtype), known, settings, None)
+
     def with_settings(self, **changes) -> "RecordingBackground":
         return replace(self, settings=replace(self.settings, **changes))
 
@@ -295,7 +317,7 @@ class RecordingBackground:
         s = self.settings
         mask = self.foreground_raw(images).to(images.dtype)
         fg = clean_mask(mask, kernel_size=s.morph_kernel, close_kernel=s.close_kernel,
-                        holes=s.fill_holes).to(images.dtype)
+                        keep_largest=s.keep_largest if s.keep_largest > 0 else None, holes=s.fill_holes).to(images.dtype)
         if s.active_value > 0 and self.activity is not None:
             active = (self.activity.to(images) >= s.active_share) & (fg < 0.5)
             fg = torch.where(active, torch.full_like(fg, float(s.active_value)), fg)

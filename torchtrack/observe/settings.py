@@ -5,13 +5,19 @@ from dataclasses import dataclass
 
 from torchtrack.observe.plate import PlateSettings
 
+#: The background models of sequences with empty-scene plates (see :class:`ObserveSettings`).
+BACKGROUND_MODELS = ("mixture", "median")
+
 
 @dataclass(frozen=True)
 class ObserveSettings:
     """Observation options: the edge map, and the background model used where a frame has no masks.
 
-    Without masks, the foreground comes from a mixture model learnt from the sequence's
-    empty-scene plates (:class:`~torchtrack.observe.BackgroundModel`, whose defaults are these);
+    Without masks, the foreground comes from a model learnt from the sequence's empty-scene
+    plates: by default the per-pixel Gaussian mixture (:class:`~torchtrack.observe.BackgroundModel`,
+    whose defaults are these), or with ``background_model="median"`` the plates' per-pixel
+    median and noise level (:class:`~torchtrack.observe.plate.RecordingBackground`: one colour
+    a pixel, several times faster, for a static background);
     a sequence with neither masks nor plates (an ordinary recording) gets a background
     estimated from its own frames (:class:`~torchtrack.observe.plate.RecordingBackground`,
     settings ``plate``).
@@ -19,6 +25,8 @@ class ObserveSettings:
     Attributes:
         edge_threshold: gradient magnitude below which the edge map is 0 (the framework's 16).
         exact_edges: bit-exact framework edge maps (False: kornia's filters).
+        background_model: ``"mixture"`` (the exact mixture model) or ``"median"`` (the fast
+            single-colour model; its threshold, noise levels and shadow test are ``plate``'s).
         background_components: Gaussians per pixel of the mixture model.
         background_frames: empty-scene plates learnt from (0: all of the sequence's).
         morph_kernel: opening kernel: removes speckle, keeps thin limbs.
@@ -33,6 +41,7 @@ class ObserveSettings:
 
     edge_threshold: float = 16.0
     exact_edges: bool = True
+    background_model: str = "mixture"
     background_components: int = 5
     background_frames: int = 0
     morph_kernel: int = 3
@@ -43,3 +52,8 @@ class ObserveSettings:
     shadow_value: float = 0.5
     edge_gate: int = 0
     plate: PlateSettings = PlateSettings()
+
+    def __post_init__(self):
+        if self.background_model not in BACKGROUND_MODELS:
+            raise ValueError(f"observe.background_model: expected one of {', '.join(BACKGROUND_MODELS)}, "
+                             f"got {self.background_model!r}")

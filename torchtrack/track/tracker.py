@@ -288,9 +288,18 @@ class Tracker(Initialiser):
             self.background = RecordingBackground.from_sequence(whole, oc.plate, device=self.device,
                                                                 dtype=self.dtype)
             return
-        model = BackgroundModel.from_settings(oc)
         plates = sequence.background
         n = len(plates) if oc.background_frames <= 0 else min(oc.background_frames, len(plates))
+        if oc.background_model == "median":
+            from dataclasses import replace
+
+            from torchtrack.observe.plate import RecordingBackground
+            settings = replace(oc.plate, morph_kernel=oc.morph_kernel, close_kernel=oc.close_kernel,
+                               fill_holes=oc.fill_holes, keep_largest=oc.keep_largest, shadows=oc.shadows)
+            self.background = RecordingBackground.from_plates(plates[:n], settings, device=self.device,
+                                                              dtype=self.dtype)
+            return
+        model = BackgroundModel.from_settings(oc)
         model.fit(plates[t].images.to(device=self.device, dtype=self.dtype) for t in range(n))
         self.background = model
 
