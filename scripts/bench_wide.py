@@ -55,8 +55,6 @@ def track_one(seq_dir: Path, cfg, observations: Path | None, threads: int) -> di
     for r in results:
         t = r.index
         obs = tracker.observation(sequence, t)
-        if tracker.config.person_margin_mm > 0 and t > 0:
-            obs = tracker.person_view(obs, results[t - 1].pose)
         cost = tracker.cost(obs)
         truth = cost.terms(oracle[t][None])
         mine = cost.terms(r.pose[None].to(dtype))

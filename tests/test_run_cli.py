@@ -265,3 +265,48 @@ def test_demo_start_is_explicit_and_overridable():
     assert resolve_config(build_parser().parse_args([])).tracker.init == "given"
     assert resolve_config(build_parser().parse_args(["--set", "tracker.init=canonical"])).tracker.init == "canonical"
     assert resolve_config(build_parser().parse_args(["--init", "auto"])).tracker.init == "auto"
+
+
+def test_predicted_search_resumes_bitwise_identical(full_run, walk, tmp_path, monkeypatch):
+    """``tracker.predict``: frame 2's search is centred on the damped constant-velocity
+    prediction from frames 0 and 1 (another result than the previous pose's), and a run
+    interrupted before frame 2 resumes to the same poses (the pose before its start comes from
+    the written frames)."""
+    predict = ["--set", "tracker.predict=0.5", "--set", "overlays=0"]
+    whole = tmp_path / "whole"
+    assert run_module.main(["--data", str(walk), "--out", str(whole), *TINY, *predict]) == 0
+    poses = np.load(whole / "poses.npy")
+    plain = np.load(full_run[1] / "poses.npy")
+    assert np.array_equal(poses[:2], plain[:2]) and not np.array_equal(poses[2], plain[2])
+    out = tmp_path / "resumed"
+    args = ["--data", str(walk), "--out", str(out), *TINY, *predict]
+    track_frame = Tracker.track_frame
+
+    def interrupted(self, frame, previous_pose, previous_state, t, sequence=None, **kwargs):
+        if t == 2:
+            raise KeyboardInterrupt
+        return track_frame(self, frame, previous_pose, previous_state, t, sequence, **kwargs)
+    monkeypatch.setattr(Tracker, "track_frame", interrupted)
+    with contextlib.redirect_stderr(io.StringIO()):
+        assert run_module.main(args) == 130
+    monkeypatch.setattr(Tracker, "track_frame", track_frame)
+    assert run_module.main([*args, "--resume"]) == 0
+    assert np.array_equal(np.load(out / "poses.npy"), poses)
+
+
+def test_prediction_is_the_damped_step_within_the_limits(walk):
+    from torchtrack.body import BodyModel, BodyShape
+    from torchtrack.data import load_sequence
+    from torchtrack.track.tracker import TrackerConfig
+    cams = load_sequence(walk).cameras
+    tracker = Tracker(BodyModel(BodyShape.default()), cams, None, config=TrackerConfig(predict=0.5))
+    prev, before = torch.zeros(31, dtype=tracker.dtype), torch.zeros(31, dtype=tracker.dtype)
+    prev[3], before[3] = 100.0, 60.0                      # a translation (mm)
+    assert tracker.predicted(prev, None) is prev
+    assert float(tracker.predicted(prev, before)[3]) == pytest.approx(120.0)
+    before[10] = 50.0                                     # a huge angular step: clamped to the limits
+    out = tracker.predicted(prev, before)
+    assert bool((out >= tracker.bounds.lower).all() and (out <= tracker.bounds.upper).all())
+    assert float(out[10]) == float(tracker.bounds.lower[10])
+    with pytest.raises(ValueError, match="tracker.predict"):
+        TrackerConfig(predict=-1)

@@ -103,6 +103,11 @@ class TrackerConfig:
         motion_prior: weight of a smooth-motion term added to every later frame's cost: the
             mean over DOFs of ``((pose - previous) / motion_std)^2`` times this weight
             (:class:`MotionPrior`). 0: the likelihood alone, as in the paper.
+        predict: each later frame's search is centred on the previous pose plus this share of
+            its last change (``previous + predict * (previous - the pose before)``: a damped
+            constant-velocity prediction, within the anatomical limits); the motion term, the
+            search window and the swarm are centred there too. 0: the previous pose, as in the
+            paper.
         recovery: failed-search detection and re-search (:mod:`torchtrack.track.recovery`).
         pose_limits: ``anatomical`` (search within :func:`default_limits`) or ``sequence`` (within
             the sequence's ``pose_limits``; ``python -m torchtrack.run`` passes them as ``limits``).
@@ -137,11 +142,14 @@ class TrackerConfig:
     person: int = 0
     locate_misses: int = 0
     motion_prior: float = 0.0
+    predict: float = 0.0
     recovery: RecoverySettings = RecoverySettings()
     pose_limits: str = "anatomical"
 
     def __post_init__(self):
         from torchtrack.body.pose import ARM_PRESETS, LEG_PRESETS
+        if not 0.0 <= self.predict <= 2.0:
+            raise ValueError(f"tracker.predict: expected a share of the last change in [0, 2], got {self.predict}")
         if not 0 < self.lost_max_foreground <= 1:
             raise ValueError(f"lost_max_foreground: expected a share of the image in (0, 1], got {self.lost_max_foreground}")
         if self.pose_limits not in ("anatomical", "sequence"):
@@ -380,10 +388,21 @@ class Tracker(Initialiser):
         return Bounds(torch.minimum(lo, hi), torch.maximum(lo, hi))
 
     # ------------------------------------------------------------------ tracking
-    def track_frame(self, frame, previous_pose, previous_state, t: int, sequence=None, observation=None):
+    def predicted(self, previous_pose: torch.Tensor, before_pose: torch.Tensor | None) -> torch.Tensor:
+        """[31] where a later frame's search is centred: ``previous_pose``, or with
+        ``config.predict`` > 0 and a ``before_pose`` [31] (the accepted pose before it) the damped
+        constant-velocity prediction, clamped to the anatomical limits."""
+        if self.config.predict <= 0 or before_pose is None:
+            return previous_pose
+        step = previous_pose - before_pose.to(previous_pose)
+        return self.bounds.clamp(previous_pose + self.config.predict * step)
+
+    def track_frame(self, frame, previous_pose, previous_state, t: int, sequence=None, observation=None,
+                    before_pose=None):
         """Track one frame. Returns ``(FrameResult, state)`` (state for filters, or None).
 
-        ``observation``: the frame's observation if already computed (``frame`` is then not read)."""
+        ``observation``: the frame's observation if already computed (``frame`` is then not read).
+        ``before_pose``: the accepted pose before ``previous_pose`` (for ``config.predict``)."""
         t0 = time.perf_counter()
         if observation is None:
             observation = self.observe(frame)
@@ -410,13 +429,14 @@ class Tracker(Initialiser):
                 self._say(f"init: done in {time.perf_counter() - t_init:.1f} s, {evaluations} evaluations")
                 state = None
         else:
+            centre = self.predicted(previous_pose, before_pose)
             cost = self.cost(observation)
             if self.config.motion_prior > 0:
-                cost = MotionPrior(cost, previous_pose, self.motion_std, self.config.motion_prior)
+                cost = MotionPrior(cost, centre, self.motion_std, self.config.motion_prior)
             cost = CountingCost(cost)
-            spread = _spread(self.config.spread_angle_rad, self.config.spread_mm, previous_pose)
-            bounds = self.tracking_bounds(previous_pose)
-            pose, state = self.optimiser.run(cost, previous_pose, bounds, generator,
+            spread = _spread(self.config.spread_angle_rad, self.config.spread_mm, centre)
+            bounds = self.tracking_bounds(centre)
+            pose, state = self.optimiser.run(cost, centre, bounds, generator,
                                              spread=spread, previous=previous_state)
             if self.recovery is not None:   # a failed search is searched again (track/recovery.py)
                 pose, state, researches, suspect = self.recovery.search(
@@ -473,6 +493,12 @@ class Tracker(Initialiser):
         frames = list(range(len(sequence))) if frames is None else list(frames)
         gt = sequence.ground_truth
         previous_pose, state = start_state if start_state is not None else (None, None)
+        # the accepted poses the searches start from (the last two: config.predict); a resumed
+        # run takes the one before its start from the written frames
+        history = [previous_pose] if previous_pose is not None else []
+        if previous_pose is not None and writer is not None:
+            done = [r.pose for r in writer.previous if not math.isnan(r.cost)]
+            history = done[-2:-1] + history
         results = []
         self._verbose = progress
         bar = tqdm(frames, desc="tracking", unit="frame", disable=not progress, leave=False)
@@ -481,7 +507,8 @@ class Tracker(Initialiser):
             t0 = time.perf_counter()
             observation = self._observation(sequence, t, store)
             observe_seconds = time.perf_counter() - t0
-            result, state = self.track_frame(None, previous_pose, state, t, sequence, observation=observation)
+            result, state = self.track_frame(None, previous_pose, state, t, sequence, observation=observation,
+                                             before_pose=history[-2] if len(history) >= 2 else None)
             result = replace(result, seconds=result.seconds + observe_seconds,
                              observe_seconds=result.observe_seconds + observe_seconds)
             if gt is not None and not math.isnan(result.cost):
@@ -490,6 +517,7 @@ class Tracker(Initialiser):
                 errors.append(err)
             if not math.isnan(result.cost):
                 previous_pose = result.pose if perturb is None else perturb(t, result.pose)
+                history = [*history[-1:], previous_pose]
                 if self.config.person_near is not None:
                     self._last_centre = previous_pose[list(TRANSLATION_DOFS)].detach()
             results.append(result)
