@@ -50,6 +50,7 @@ from bench_likelihood import machine_lines  # noqa: E402  (scripts/, this script
 from torchtrack.body import BodyModel, BodyShape  # noqa: E402
 from torchtrack.config import load_config  # noqa: E402
 from torchtrack.data import load_sequence  # noqa: E402
+from torchtrack.observe import ObserveSettings  # noqa: E402
 from torchtrack.track.api import make_optimiser_for  # noqa: E402
 from torchtrack.track.tracker import LikelihoodConfig, Tracker, TrackerConfig  # noqa: E402
 
@@ -175,20 +176,26 @@ def likelihood_config(compile_geometry: bool, bidirectional_weight: float | None
 
 
 def bench_device(seq, device: torch.device, dtype: torch.dtype, setups, tracked: int,
-                 compile_geometry: bool = False, bidirectional_weight: float | None = None) -> None:
+                 compile_geometry: bool = False, bidirectional_weight: float | None = None,
+                 background_model: str = "mixture") -> None:
     dev = device.type + ("_compiled" if compile_geometry else "")
     shape = seq.body_shape if seq.body_shape is not None else BodyShape.default()
     model = BodyModel(shape).to(device=device, dtype=dtype)
     clock = Clock(device)
     tracker = TimedTracker(model, seq.cameras, None, config=TrackerConfig(init="given"),
-                           likelihood=likelihood_config(compile_geometry, bidirectional_weight))
+                           likelihood=likelihood_config(compile_geometry, bidirectional_weight),
+                           observe_config=ObserveSettings(background_model=background_model))
     tracker.clock = clock
     tracker.fit_background(seq)
 
     # one observation and single cost calls on frame 1
     observation = tracker.observe(seq[1])
-    _, observe_s = clock.timed(tracker.observe, seq[1])
+    frame = seq[1]
+    c0 = time.process_time()
+    _, observe_s = clock.timed(tracker.observe, frame)
     emit(f"{dev}_observe_ms", 1e3 * observe_s)
+    if device.type == "cpu":
+        emit(f"{dev}_observe_cpu_ms", 1e3 * (time.process_time() - c0))
     cost = Tracker.cost(tracker, observation)
     start = seq.initial_pose.to(device=device, dtype=dtype)
     noise = torch.randn(1440, 31, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
@@ -253,6 +260,8 @@ def main(argv=None) -> int:
     parser.add_argument("--devices", default=None, help="comma list (default: cpu, and cuda if present)")
     parser.add_argument("--setups", default=",".join(SETUPS), help=f"comma list of {list(SETUPS)}")
     parser.add_argument("--dtype", default="float32", choices=["float32", "float64"])
+    parser.add_argument("--background-model", default="mixture", choices=["mixture", "median"],
+                        help="observe.background_model of the plates")
     parser.add_argument("--bidirectional-weight", type=float, default=None,
                         help="weight of the two-way silhouette term (default: the tracker's, "
                              f"{LikelihoodConfig().bidirectional_weight}; 0: the framework's one-way likelihood)")
@@ -291,7 +300,8 @@ def main(argv=None) -> int:
         device = torch.device(name)
         if device.type == "cuda":
             emit("cuda_device", torch.cuda.get_device_name(device).replace(" ", "_"))
-        bench_device(seq, device, dtype, setups, args.tracked, bidirectional_weight=args.bidirectional_weight)
+        bench_device(seq, device, dtype, setups, args.tracked, bidirectional_weight=args.bidirectional_weight,
+                     background_model=args.background_model)
         if args.compile and device.type == "cpu":
             bench_device(seq, device, dtype, setups, args.tracked, compile_geometry=True,
                          bidirectional_weight=args.bidirectional_weight)

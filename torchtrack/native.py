@@ -5,7 +5,9 @@ namespace:
 
 - ``pose_cost``, ``pose_cost_total``, ``trapezoid_sums``, ``simd``: the likelihood
   (:mod:`torchtrack.likelihood.op`);
-- ``edge_map_exact``: the framework's edge map (:func:`torchtrack.observe.edges.edge_map`).
+- ``edge_map_exact``, ``grey_levels``: the framework's edge map (:func:`torchtrack.observe.edges.edge_map`);
+- ``plate_foreground``: the single-colour background model's per-pixel test
+  (:meth:`torchtrack.observe.plate.RecordingBackground.foreground_raw`).
 
 The sources are built at first use with :func:`torch.utils.cpp_extension.load` (the system's
 C++ compiler, ``$CXX`` or ``c++``, and ninja; 10-30 s on two cores) into the torch
@@ -29,9 +31,9 @@ __all__ = ["CSRC", "SOURCES", "TORCH_SLOWDOWN", "available", "failure", "require
 
 CSRC = Path(__file__).resolve().parent / "csrc"
 #: The library's sources: the compiled files, then the headers they include.
-SOURCES = ("pose_cost.cpp", "edges.cpp", "pose_cost.h", "geometry.h", "dispatch.h", "lanes.h", "sampling.h",
+SOURCES = ("pose_cost.cpp", "edges.cpp", "foreground.cpp", "pose_cost.h", "geometry.h", "dispatch.h", "lanes.h", "sampling.h",
            "coverage.h")
-_COMPILED = ("pose_cost.cpp", "edges.cpp")
+_COMPILED = ("pose_cost.cpp", "edges.cpp", "foreground.cpp")
 _CFLAGS = ["-O3", "-ffp-contract=off", "-fno-fast-math", "-fno-trapping-math", "-fno-math-errno", "-Wno-psabi"]
 _OPENMP = ["-fopenmp"]
 #: The measured slowdown of the likelihood's torch path against the operator (float32, one

@@ -119,3 +119,24 @@ def test_background_model_setting_is_checked_and_used(tmp_path):
     from torchtrack.observe import ObserveSettings
     with pytest.raises(ValueError, match="observe.background_model: expected one of mixture, median"):
         ObserveSettings(background_model="mog")
+
+
+@pytest.mark.skipif(not __import__("torchtrack.native").native.available(), reason="the C++ operators could not be built")
+@pytest.mark.parametrize("shadows", [True, False])
+@pytest.mark.parametrize("channels", [3, 1])
+def test_operator_test_equals_the_torch_reference(shadows, channels):
+    """The C++ per-pixel test gives the torch reference's mask, shadows and clamped noise included."""
+    gen = torch.Generator().manual_seed(11 + channels)
+    V, H, W = 3, 37, 53
+    plate = torch.rand(V, channels, H, W, generator=gen)
+    noise = 0.05 * torch.rand(V, 1, H, W, generator=gen)
+    images = (plate + 0.1 * torch.randn(V, channels, H, W, generator=gen)).clamp(0, 1)
+    images[0] = plate[0] * 0.7                                      # shadows: darker, same hue
+    images[1, :, :5] = 0.0                                          # black: norms at their floor
+    images[2] = plate[2] * (0.4 + 0.6 * torch.rand(1, H, W, generator=gen))   # ratios across the range
+    model = RecordingBackground(plate, noise, torch.ones(V, 1, H, W, dtype=torch.bool), PlateSettings(shadows=shadows))
+    got, want = model.foreground_raw(images), model.foreground_raw(images, native_ok=False)
+    assert got.dtype == torch.bool and torch.equal(got, want)
+    if shadows and channels == 3:
+        plain = model.with_settings(shadows=False).foreground_raw(images)
+        assert float(want[0].float().mean()) < 0.05 < float(plain[0].float().mean())   # the darker copy: shadow

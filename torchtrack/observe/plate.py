@@ -25,6 +25,7 @@ from dataclasses import dataclass, replace
 import torch
 import torch.nn.functional as F
 
+from torchtrack import native
 from torchtrack.observe.morphology import clean_mask
 
 __all__ = ["PlateSettings", "RecordingBackground", "estimate_plate", "fill_unknown"]
@@ -292,12 +293,20 @@ class RecordingBackground:
                        noise=self.noise.to(device=device, dtype=dtype), known=self.known.to(device=device),
                        activity=activity)
 
-    def foreground_raw(self, images: torch.Tensor) -> torch.Tensor:
-        """[V, 1, H, W] bool: differs from the plate beyond the threshold, shadows removed."""
+    def foreground_raw(self, images: torch.Tensor, native_ok: bool = True) -> torch.Tensor:
+        """[V, 1, H, W] bool: differs from the plate beyond the threshold, shadows removed.
+
+        float32 on the CPU: the C++ operator ``torchtrack::plate_foreground`` (the same test in
+        one pass over the pixels, equal results, tested) where it is available; else, or with
+        ``native_ok=False``, the torch reference below."""
         s = self.settings
         if tuple(images.shape) != tuple(self.plate.shape):
             raise ValueError(f"RecordingBackground: expected images {list(self.plate.shape)}, got {list(images.shape)}")
         plate = self.plate.to(images)
+        if native_ok and images.dtype == torch.float32 and images.device.type == "cpu" and native.available():
+            return torch.ops.torchtrack.plate_foreground(
+                images, plate, self.noise.to(images), s.threshold, s.noise_floor, s.noise_ceiling,
+                bool(s.shadows), s.shadow_low, s.shadow_high, s.shadow_chroma)
         sigma = self.noise.to(images).clamp(s.noise_floor, s.noise_ceiling)
         diff = (images - plate).abs()
         fg = (diff > s.threshold * sigma).any(1, keepdim=True)
