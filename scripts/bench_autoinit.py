@@ -7,10 +7,15 @@ framework's reference pose for frame 0). Prints ``name=value`` lines per seed an
 
     python scripts/bench_autoinit.py --data ../shared/data/golden/brown_layout --seeds 0:4
     python scripts/bench_autoinit.py --data runs/bench/kick_60hz --seeds 0:2 --set auto_keep=2
+    python scripts/bench_autoinit.py --data ~/.cache/torchtrack/wide/*_30hz --frames 0,6,12,18,24 \
+        --seeds 0:1 --out runs/autoinit.md   # the success rate over motions and start frames
 
 ``facing_ok`` is whether the found heading is within 90 degrees of the reference pose's (only
 where the reference is a pose). The cost of the reference pose under the same likelihood is
 printed beside the found one: a found cost above it means the search, not the likelihood, failed.
+With several sequences or start frames it also prints (and with ``--out`` writes) a Markdown
+table: per sequence, the runs within 60 mm of the truth, the median error and time, and the
+success rate over all of them.
 """
 from __future__ import annotations
 
@@ -25,14 +30,43 @@ import numpy as np
 import torch
 
 
+def _reference(data: Path, seq, model, frame: int):
+    """(reference pose [31] or None, reference joints [15, 3]) of ``frame``."""
+    oracle = data / "ground_truth" / "oracle_poses.npy"
+    if oracle.exists():
+        ref_pose = torch.as_tensor(np.load(oracle))[frame].float()
+    elif frame == 0 and seq.initial_pose is not None:
+        ref_pose = seq.initial_pose.float()
+    else:
+        ref_pose = None
+    if seq.ground_truth is not None:
+        return ref_pose, seq.ground_truth[frame].float()
+    if ref_pose is not None:
+        return ref_pose, model(ref_pose[None]).joints[0]
+    raise SystemExit(f"{data}: the sequence has neither ground truth nor an initial pose to compare with")
+
+
+def _seeds(text: str) -> range:
+    try:
+        a, b = (int(x) for x in text.split(":"))
+    except ValueError:
+        raise SystemExit(f"--seeds: expected a:b (e.g. 0:5), got {text!r}") from None
+    if b <= a:
+        raise SystemExit(f"--seeds: expected a:b with b > a, got {text!r}")
+    return range(a, b)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", required=True, help="sequence folder (any layout load_sequence reads)")
-    ap.add_argument("--frame", type=int, default=0)
+    ap.add_argument("--data", required=True, nargs="+", type=Path,
+                    help="sequence folders (any layout load_sequence reads)")
+    ap.add_argument("--frame", type=int, default=0, help="the start frame (see --frames)")
+    ap.add_argument("--frames", default=None, help="comma list of start frames (default: --frame)")
     ap.add_argument("--seeds", default="0:3", help="a:b, seeds a..b-1")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="TrackerConfig override, e.g. auto_headings=12 (repeatable)")
+    ap.add_argument("--out", type=Path, default=None, help="write the summary table (Markdown) here")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
 
@@ -42,56 +76,66 @@ def main() -> None:
     from torchtrack.track import make_optimiser
     from torchtrack.track import Tracker, TrackerConfig
 
-    seq = load_sequence(args.data)
-    model = BodyModel(seq.body_shape if seq.body_shape is not None else BodyShape.default()).float()
     try:
         cfg = TrackerConfig(init="auto")
         for item in args.set:
             cfg = merge(cfg, parse_setting(item), "tracker")
+        frames = [args.frame] if args.frames is None else [int(f) for f in args.frames.split(",")]
     except ConfigError as err:
         raise SystemExit(str(err)) from None
-    oracle = Path(args.data) / "ground_truth" / "oracle_poses.npy"
-    if oracle.exists():
-        ref_pose = torch.as_tensor(np.load(oracle))[args.frame].float()
-    elif args.frame == 0 and seq.initial_pose is not None:
-        ref_pose = seq.initial_pose.float()
-    else:
-        ref_pose = None
-    if seq.ground_truth is not None:
-        ref_joints = seq.ground_truth[args.frame].float()
-    elif ref_pose is not None:
-        ref_joints = model(ref_pose[None]).joints[0]
-    else:
-        raise SystemExit("the sequence has neither ground truth nor an initial pose to compare with")
-
-    try:
-        a, b = (int(x) for x in args.seeds.split(":"))
     except ValueError:
-        raise SystemExit(f"--seeds: expected a:b (e.g. 0:5), got {args.seeds!r}") from None
-    if b <= a:
-        raise SystemExit(f"--seeds: expected a:b with b > a, got {args.seeds!r}")
-    errors, facing, seconds = [], [], []
-    for seed in range(a, b):
-        tracker = Tracker(model, seq.cameras, make_optimiser("hpso"), config=replace(cfg, seed=seed),
-                          motion_std=seq.pose_std)
-        t0 = time.perf_counter()
-        (result,) = tracker.track(seq, [args.frame])
-        dt = time.perf_counter() - t0
-        err = float((result.joints - ref_joints).norm(dim=-1).mean())
-        line = f"seed={seed} error_mm={err:.1f} seconds={dt:.1f} evaluations={result.evaluations}"
-        cost = tracker.cost(tracker.observe(seq[args.frame]), bidirectional_weight=cfg.auto_bidirectional_weight)
-        line += f" cost_found={float(cost(result.pose[None])[0]):.4f}"
-        if ref_pose is not None:
-            turn = (float(result.pose[2]) - float(ref_pose[2]) + math.pi) % (2 * math.pi) - math.pi
-            ok = abs(turn) < math.pi / 2
-            facing.append(ok)
-            line += f" cost_reference={float(cost(ref_pose[None])[0]):.4f} heading_error_rad={turn:.2f} facing_ok={ok}"
-        print(line, flush=True)
-        errors.append(err)
-        seconds.append(dt)
-    print(f"median_error_mm={statistics.median(errors):.1f} within_60mm={sum(e <= 60 for e in errors)}/{len(errors)}"
-          + (f" facing_ok={sum(facing)}/{len(facing)}" if facing else "")
-          + f" mean_seconds={statistics.mean(seconds):.1f}")
+        raise SystemExit(f"--frames: expected a comma list of frame numbers, got {args.frames!r}") from None
+    seeds = _seeds(args.seeds)
+    rows, everything = [], []
+    for data in args.data:
+        data = data.expanduser()
+        seq = load_sequence(data)
+        model = BodyModel(seq.body_shape if seq.body_shape is not None else BodyShape.default()).float()
+        errors, facing, seconds = [], [], []
+        for frame in frames:
+            if frame >= len(seq):
+                print(f"# {data.name}: frame {frame} skipped (the sequence has {len(seq)} frames)", flush=True)
+                continue
+            ref_pose, ref_joints = _reference(data, seq, model, frame)
+            for seed in seeds:
+                tracker = Tracker(model, seq.cameras, make_optimiser("hpso"), config=replace(cfg, seed=seed),
+                                  motion_std=seq.pose_std)
+                t0 = time.perf_counter()
+                (result,) = tracker.track(seq, [frame])
+                dt = time.perf_counter() - t0
+                err = float((result.joints - ref_joints).norm(dim=-1).mean())
+                line = (f"sequence={data.name} frame={frame} seed={seed} error_mm={err:.1f} seconds={dt:.1f} "
+                        f"evaluations={result.evaluations}")
+                cost = tracker.cost(tracker.observe(seq[frame]), bidirectional_weight=cfg.auto_bidirectional_weight)
+                line += f" cost_found={float(cost(result.pose[None])[0]):.4f}"
+                if ref_pose is not None:
+                    turn = (float(result.pose[2]) - float(ref_pose[2]) + math.pi) % (2 * math.pi) - math.pi
+                    ok = abs(turn) < math.pi / 2
+                    facing.append(ok)
+                    line += (f" cost_reference={float(cost(ref_pose[None])[0]):.4f} heading_error_rad={turn:.2f} "
+                             f"facing_ok={ok}")
+                print(line, flush=True)
+                errors.append(err)
+                seconds.append(dt)
+        if not errors:
+            continue
+        everything += errors
+        rows.append((data.name, sum(e <= 60 for e in errors), len(errors), statistics.median(errors),
+                     statistics.mean(seconds)))
+        print(f"sequence={data.name} median_error_mm={statistics.median(errors):.1f} "
+              f"within_60mm={sum(e <= 60 for e in errors)}/{len(errors)}"
+              + (f" facing_ok={sum(facing)}/{len(facing)}" if facing else "")
+              + f" mean_seconds={statistics.mean(seconds):.1f}", flush=True)
+    if len(rows) > 1 or len(frames) > 1:
+        lines = ["| sequence | within 60 mm | median error (mm) | mean time (s) |", "|---|---|---|---|"]
+        lines += [f"| {name} | {ok}/{n} | {med:.1f} | {sec:.1f} |" for name, ok, n, med, sec in rows]
+        ok = sum(e <= 60 for e in everything)
+        lines.append(f"\nsuccess (within 60 mm): {ok}/{len(everything)} = {100 * ok / max(len(everything), 1):.0f} %; "
+                     f"start frames {','.join(map(str, frames))}, seeds {args.seeds}, {args.threads} threads")
+        print("\n".join(lines))
+        if args.out is not None:
+            args.out.parent.mkdir(parents=True, exist_ok=True)
+            args.out.write_text("\n".join(lines) + "\n")
 
 
 if __name__ == "__main__":

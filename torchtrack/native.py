@@ -7,7 +7,9 @@ namespace:
   (:mod:`torchtrack.likelihood.op`);
 - ``edge_map_exact``, ``grey_levels``: the framework's edge map (:func:`torchtrack.observe.edges.edge_map`);
 - ``plate_foreground``: the single-colour background model's per-pixel test
-  (:meth:`torchtrack.observe.plate.RecordingBackground.foreground_raw`).
+  (:meth:`torchtrack.observe.plate.RecordingBackground.foreground_raw`);
+- ``mixture_foreground``: the mixture model's per-pixel test
+  (:func:`torchtrack.observe.background.classify_foreground`).
 
 The sources are built at first use with :func:`torch.utils.cpp_extension.load` (the system's
 C++ compiler, ``$CXX`` or ``c++``, and ninja; 10-30 s on two cores) into the torch
@@ -31,9 +33,9 @@ __all__ = ["CSRC", "SOURCES", "TORCH_SLOWDOWN", "available", "failure", "require
 
 CSRC = Path(__file__).resolve().parent / "csrc"
 #: The library's sources: the compiled files, then the headers they include.
-SOURCES = ("pose_cost.cpp", "edges.cpp", "foreground.cpp", "pose_cost.h", "geometry.h", "dispatch.h", "lanes.h", "sampling.h",
+SOURCES = ("pose_cost.cpp", "edges.cpp", "foreground.cpp", "mixture.cpp", "pose_cost.h", "geometry.h", "dispatch.h", "lanes.h", "sampling.h",
            "coverage.h")
-_COMPILED = ("pose_cost.cpp", "edges.cpp", "foreground.cpp")
+_COMPILED = ("pose_cost.cpp", "edges.cpp", "foreground.cpp", "mixture.cpp")
 _CFLAGS = ["-O3", "-ffp-contract=off", "-fno-fast-math", "-fno-trapping-math", "-fno-math-errno", "-Wno-psabi"]
 _OPENMP = ["-fopenmp"]
 #: The measured slowdown of the likelihood's torch path against the operator (float32, one

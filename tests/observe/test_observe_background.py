@@ -308,3 +308,23 @@ def test_state_is_frozen_dataclass():
     model = BackgroundModel(components=2).fit(plates)
     with pytest.raises(dataclasses.FrozenInstanceError):
         model.state.frames_seen = 0
+
+
+@pytest.mark.skipif(not __import__("torchtrack.native").native.available(), reason="the C++ operators could not be built")
+@pytest.mark.parametrize("channels", [1, 3], ids=["grey", "colour"])
+@pytest.mark.parametrize("shadows", [True, False])
+def test_operator_test_equals_the_torch_reference(channels, shadows):
+    """The C++ per-pixel test gives the torch reference's two masks (with and without the shadow
+    test) on a learnt mixture, shadows and pixels near the match threshold included."""
+    _, plates = _scene(channels, 12, seed=2)
+    model = BackgroundModel(components=3, shadows=shadows).fit(plates)
+    gen = torch.Generator().manual_seed(channels)
+    frame = _paint_square(plates[-1], _square_mask(2), seed=1)
+    frame[0] = frame[0] * (0.4 + 0.6 * torch.rand(1, H, W, generator=gen))        # shadow ratios
+    frame[1] = plates[-1][1] + 0.08 * torch.randn(channels, H, W, generator=gen)  # near the threshold
+    frame = frame.clamp(0, 1)
+    comp = model._components()
+    got = classify_foreground(model.state, frame, model.params, with_shadows=True, components=comp)
+    want = classify_foreground(model.state, frame, model.params, with_shadows=True, components=comp, native_ok=False)
+    assert torch.equal(got[0], want[0]) and torch.equal(got[1], want[1])
+    assert 0.01 < float(want[1][1].float().mean()) < 0.99        # the near-threshold view has both answers

@@ -43,6 +43,7 @@ from typing import Iterable
 
 import torch
 
+from torchtrack import native
 from torchtrack.observe.morphology import (  # noqa: F401  (re-exported: their home is observe.morphology)
     clean_mask,
     connected_components,
@@ -272,7 +273,8 @@ def background_components(state: MixtureState, params: MixtureParams) -> Backgro
 
 
 def classify_foreground(state: MixtureState, images: torch.Tensor, params: MixtureParams,
-                        with_shadows: bool = False, components: BackgroundComponents | None = None):
+                        with_shadows: bool = False, components: BackgroundComponents | None = None,
+                        native_ok: bool = True):
     """Raw per-pixel foreground test, before any clean-up.
 
     Args:
@@ -283,6 +285,9 @@ def classify_foreground(state: MixtureState, images: torch.Tensor, params: Mixtu
         with_shadows: also return the test without shadow suppression (one pass for both).
         components: :func:`background_components` of ``state`` (computed here where None; a
             model that classifies many frames keeps them).
+        native_ok: float32 on the CPU, the C++ operator ``torchtrack::mixture_foreground`` (the
+            same test in one pass over the pixels, equal results, tested) where it is available;
+            False: the torch reference below.
 
     Returns:
         [V, 1, H, W] bool, True where no background component explains the pixel (and, with
@@ -291,6 +296,12 @@ def classify_foreground(state: MixtureState, images: torch.Tensor, params: Mixtu
     variances = state.variances
     comp = background_components(state, params) if components is None else components
     is_bg = comp.is_bg
+    if (native_ok and images.dtype == torch.float32 and state.means.dtype == torch.float32
+            and images.device.type == "cpu" and native.available()):
+        both = torch.ops.torchtrack.mixture_foreground(images, state.means, variances, is_bg,
+                                                       params.match_threshold**2, bool(params.shadows),
+                                                       params.shadow_tau)
+        return (both[0], both[1]) if with_shadows else both[0]
     thr2 = params.match_threshold**2
     # the distance to the background components only (the same d2 = |x - mu|^2 / C as
     # _sq_distance, for the M <= K components that can make a pixel background)
