@@ -1,10 +1,13 @@
 """Track benchmark sequences and say where the errors come from.
 
     python scripts/bench_wide.py SEQ [SEQ ...] [--frames 0:30] [--init given|auto] [--algo hpso]
+    python scripts/bench_wide.py --split heldout [--root ~/.cache/torchtrack/wide] [--rate 30] ...
         [--set key=value ...] [--config FILE] [--seed 0] [--threads 1] [--out runs/wide/NAME]
         [--observations ~/.cache/torchtrack/wide_observations]
 
-For every sequence (a folder of ``scripts/make_benchmark.py``): the mean, median and per-joint
+``--split`` takes the split's sequences (``torchtrack.experiments.benchmark``: tune, heldout,
+unseen) at ``--rate`` under ``--root``, as ``scripts/make_benchmark.py --split ... --rates ...
+--out ROOT`` built them. For every sequence (a folder of ``scripts/make_benchmark.py``): the mean, median and per-joint
 joint error (mm), the frames more than 2x the sequence's median error (frames marked lost or
 suspect apart), the re-searches of ``tracker.recovery`` and, for every frame, the estimate's
 cost against the truth's (the oracle pose, ``ground_truth/oracle_poses.npy``, under the same
@@ -95,7 +98,11 @@ def main(argv=None) -> int:
     from torchtrack.config import load_config, merge
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("sequences", nargs="+", type=Path)
+    p.add_argument("sequences", nargs="*", type=Path)
+    p.add_argument("--split", choices=["tune", "heldout", "unseen"], default=None,
+                   help="track this split's sequences (under --root, at --rate)")
+    p.add_argument("--root", type=Path, default=Path("~/.cache/torchtrack/wide"))
+    p.add_argument("--rate", type=float, default=30.0)
     p.add_argument("--frames", default="0:30")
     p.add_argument("--init", default="given")
     p.add_argument("--algo", default="hpso")
@@ -106,6 +113,15 @@ def main(argv=None) -> int:
     p.add_argument("--out", type=Path, default=Path("runs/wide/latest"))
     p.add_argument("--observations", type=Path, default=Path("~/.cache/torchtrack/wide_observations"))
     args = p.parse_args(argv)
+    if args.split is not None:
+        from torchtrack.experiments.benchmark import motion_names, sequence_name
+        args.sequences = [*args.sequences, *(args.root / sequence_name(m, args.rate) for m in motion_names(args.split))]
+    if not args.sequences:
+        p.error("give sequence folders or --split")
+    missing = [str(q) for q in args.sequences if not (q.expanduser() / "sequence.yaml").is_file()]
+    if missing:
+        p.error(f"not a benchmark sequence (no sequence.yaml): {', '.join(missing)}; build them with "
+                f"python scripts/make_benchmark.py --split ... --rates ... --out ROOT")
 
     cfg = load_config(args.config, args.settings)
     cfg = merge(cfg, {"algo": args.algo, "frames": args.frames, "tracker": {"init": args.init, "seed": args.seed}})
