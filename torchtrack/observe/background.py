@@ -485,8 +485,8 @@ class BackgroundModel:
         return classify_foreground(self.state, images.to(self.state.means.dtype), self.params,
                                    components=self._components())
 
-    def foreground(self, images: torch.Tensor) -> torch.Tensor:
-        """The cleaned-up foreground.
+    def foreground(self, images: torch.Tensor, native_ok: bool = True) -> torch.Tensor:
+        """The cleaned-up foreground (``native_ok``: see :func:`classify_foreground`).
 
         With shadow suppression and ``shadow_value`` > 0, pixels that only the shadow test
         removes (a floor shadow, but also dark hair or clothes in front of a lighter wall) get
@@ -503,7 +503,7 @@ class BackgroundModel:
             raise RuntimeError("the background model has learnt nothing yet: call fit() or update() first")
         _check_state(self.state, images)
         raw, raw_all = classify_foreground(self.state, images.to(self.state.means.dtype), self.params,
-                                           with_shadows=True, components=self._components())
+                                           with_shadows=True, components=self._components(), native_ok=native_ok)
         mask = clean_mask(raw, self.morph_kernel, self.min_blob_area, self.keep_largest,
                           close_kernel=self.close_kernel, holes=self.fill_holes).to(images.dtype)
         if self.params.shadows and self.shadow_value > 0:

@@ -320,11 +320,12 @@ class RecordingBackground:
             fg = fg & ~shadow
         return fg
 
-    def foreground(self, images: torch.Tensor) -> torch.Tensor:
+    def foreground(self, images: torch.Tensor, native_ok: bool = True) -> torch.Tensor:
         """[V, 1, H, W] foreground of ``images`` [V, C, H, W], cleaned up: 0 or 1, and
-        ``active_value`` where the plate may hold a ghost (see :class:`PlateSettings`)."""
+        ``active_value`` where the plate may hold a ghost (see :class:`PlateSettings`;
+        ``native_ok``: see :meth:`foreground_raw`)."""
         s = self.settings
-        mask = self.foreground_raw(images).to(images.dtype)
+        mask = self.foreground_raw(images, native_ok).to(images.dtype)
         fg = clean_mask(mask, kernel_size=s.morph_kernel, close_kernel=s.close_kernel,
                         keep_largest=s.keep_largest if s.keep_largest > 0 else None, holes=s.fill_holes).to(images.dtype)
         if s.active_value > 0 and self.activity is not None:
