@@ -508,7 +508,7 @@ class BackgroundModel:
                           close_kernel=self.close_kernel, holes=self.fill_holes).to(images.dtype)
         if self.params.shadows and self.shadow_value > 0:
             loose = clean_mask(raw_all, self.morph_kernel, 0, None, close_kernel=self.close_kernel)
-            near = dilate(mask, 15) > 0.5                    # only around the kept blob(s)
+            near = dilate(mask > 0.5, 15)                    # only around the kept blob(s)
             mask = torch.maximum(mask, self.shadow_value * (loose & near).to(images.dtype))
         return mask
 
