@@ -23,9 +23,9 @@ def main(argv=None) -> int:
     from torchtrack.body import BodyModel
     from torchtrack.body.fit import fit_body_shape, fit_pose
     from torchtrack.body.geometry import penetration_depth, self_intersecting
-    from torchtrack.data.mocap import load_motion
-    from torchtrack.data.synthetic import body_primitives
-    from torchtrack.data.synthetic.pipeline import cone_radii, place_motion
+    from torchtrack.experiments.mocap import load_motion
+    from torchtrack.experiments.synthetic import body_primitives
+    from torchtrack.experiments.synthetic.pipeline import cone_radii, place_motion
     from torchtrack.experiments import benchmark as bm
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])

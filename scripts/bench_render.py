@@ -16,8 +16,8 @@ import time
 
 import torch
 
-from torchtrack.data.mocap import load_motion
-from torchtrack.data.synthetic import SceneRenderer, body_primitives, default_rig, place_motion
+from torchtrack.experiments.mocap import load_motion
+from torchtrack.experiments.synthetic import SceneRenderer, body_primitives, default_rig, place_motion
 from torchtrack.synth import parse_size
 
 

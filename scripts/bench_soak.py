@@ -60,8 +60,8 @@ def main(argv=None) -> int:
     import torch
 
     from torchtrack.config import load_config, merge
-    from torchtrack.data.mocap import load_motion
-    from torchtrack.data.synthetic.pipeline import synthesize
+    from torchtrack.experiments.mocap import load_motion
+    from torchtrack.experiments.synthetic.pipeline import synthesize
     from torchtrack.track.api import run
     from torchtrack.synth import parse_size
     from torchtrack.track.results import RunWriter

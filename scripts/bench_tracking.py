@@ -147,8 +147,8 @@ def bench_sequence(cache: Path, frames: int, size: tuple[int, int]) -> Path:
     """The first ``frames`` frames of builtin:walk at ``size`` (rendered once into ``cache``)."""
     import yaml
 
-    from torchtrack.data.mocap import load_motion
-    from torchtrack.data.synthetic.pipeline import synthesize
+    from torchtrack.experiments.mocap import load_motion
+    from torchtrack.experiments.synthetic.pipeline import synthesize
 
     folder = cache.expanduser() / f"walk_{frames}f_4v_{size[0]}x{size[1]}"
     index = folder / "sequence.yaml"

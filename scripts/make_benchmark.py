@@ -64,8 +64,8 @@ def main(argv=None) -> int:
 
     import torch
 
-    from torchtrack.data.mocap import load_motion
-    from torchtrack.data.synthetic import synthesize
+    from torchtrack.experiments.mocap import load_motion
+    from torchtrack.experiments.synthetic import synthesize
 
     out_root = args.out.expanduser().resolve()
     if out_root == ROOT or ROOT in out_root.parents:
@@ -115,8 +115,8 @@ def _wide(args, out_root: Path, parser) -> int:
     """The wider benchmark (see the module docstring)."""
     import torch
 
-    from torchtrack.data.mocap import load_motion
-    from torchtrack.data.synthetic import synthesize
+    from torchtrack.experiments.mocap import load_motion
+    from torchtrack.experiments.synthetic import synthesize
     from torchtrack.experiments import benchmark as bm
 
     if args.count < 1:

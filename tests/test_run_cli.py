@@ -211,7 +211,7 @@ def test_hpso_tracks_with_three_passes_unless_told_the_schedule():
 
 def test_export_at_the_end_of_a_run(walk, tmp_path):
     from torchtrack import load_keypoints, to_eval_joints
-    from torchtrack.data.mocap.bvh import read_bvh
+    from torchtrack.experiments.mocap.bvh import read_bvh
 
     out = tmp_path / "exp"
     rc = run_module.main(["--data", str(walk), "--out", str(out), *TINY, "--frames", "1:3",

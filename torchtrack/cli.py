@@ -16,13 +16,15 @@ no traceback (set ``TORCHTRACK_TRACEBACK=1`` to see one for an unexpected error)
 """
 from __future__ import annotations
 
+import argparse
 import errno
 import os
+import re
 import sys
 from collections.abc import Callable
 
 __all__ = ["EXIT_DATA", "EXIT_INTERRUPTED", "EXIT_OK", "EXIT_USAGE", "Interrupted", "UsageError",
-           "guarded", "os_error_message"]
+           "guarded", "os_error_message", "parse_size"]
 
 EXIT_OK = 0
 EXIT_DATA = 1
@@ -55,8 +57,7 @@ def os_error_message(err: OSError, path=None) -> str:
 
 def _usage_types() -> tuple[type, ...]:
     from torchtrack.config import ConfigError
-    from torchtrack.data.mocap import MotionSpecError
-    return (UsageError, ConfigError, MotionSpecError)
+    return (UsageError, ConfigError)
 
 
 def guarded(body: Callable[[], int], prog: str = "torchtrack") -> int:
@@ -118,6 +119,17 @@ def add_threads_flag(parser) -> None:
     """``--threads N``: torch's intra-op threads (default: the physical cores, see :func:`set_threads`)."""
     parser.add_argument("--threads", type=int, metavar="N",
                         help="CPU threads (default: the physical cores; never more than the cores)")
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """'WxH' (e.g. 640x480) -> (width, height), each at least 16."""
+    m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", text or "")
+    if not m:
+        raise argparse.ArgumentTypeError(f"expected --size WxH (e.g. 640x480), got {text!r}")
+    w, h = int(m.group(1)), int(m.group(2))
+    if w < 16 or h < 16:
+        raise argparse.ArgumentTypeError(f"expected --size of at least 16x16, got {text!r}")
+    return w, h
 
 
 def set_threads(requested: int | None) -> int:

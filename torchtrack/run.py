@@ -142,8 +142,8 @@ def resolve_config(args) -> RunConfig:
 
 def demo_sequence(cfg: RunConfig, device, progress: bool = True) -> Path:
     """Render (once, cached) the demo's synthetic sequence and return its folder."""
-    from torchtrack.data.mocap import load_motion
-    from torchtrack.data.synthetic.pipeline import synthesize
+    from torchtrack.experiments.mocap import load_motion
+    from torchtrack.experiments.synthetic.pipeline import synthesize
 
     d = cfg.demo
     key = f"{d.motion.replace(':', '_').replace('/', '_')}_{d.frames}f_{d.views}v_{d.size[0]}x{d.size[1]}_s{d.seed}"

@@ -7,7 +7,7 @@
 The motion is resampled to --fps first (if given), then --frames a:b (Python slice of the
 resampled frames) is taken; the result is placed in the middle of the room, the tracker's body
 shape and oracle poses are fitted to it, and the frames are rendered and written frame by frame
-(see `torchtrack.data.synthetic.pipeline`). `torchtrack.data.load_sequence(OUT)` reads it.
+(see `torchtrack.experiments.synthetic.pipeline`). `torchtrack.data.load_sequence(OUT)` reads it.
 
 Exit codes (:mod:`torchtrack.cli`): 0 done, 1 a data or environment error (an unreadable
 motion, an --out that already holds a sequence without --overwrite or cannot be written, a full
@@ -22,7 +22,7 @@ import re
 import sys
 from pathlib import Path
 
-from torchtrack.cli import add_threads_flag
+from torchtrack.cli import add_threads_flag, parse_size
 
 __all__ = ["main", "parse_frames", "parse_size", "build_parser"]
 
@@ -36,17 +36,6 @@ def parse_frames(text: str) -> slice:
     if step == 0:
         raise argparse.ArgumentTypeError(f"--frames step must be positive, got {text!r}")
     return slice(start, stop, step)
-
-
-def parse_size(text: str) -> tuple[int, int]:
-    """'WxH' (e.g. 640x480) -> (width, height), each at least 16."""
-    m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", text or "")
-    if not m:
-        raise argparse.ArgumentTypeError(f"expected --size WxH (e.g. 640x480), got {text!r}")
-    w, h = int(m.group(1)), int(m.group(2))
-    if w < 16 or h < 16:
-        raise argparse.ArgumentTypeError(f"expected --size of at least 16x16, got {text!r}")
-    return w, h
 
 
 def _positive_float(text: str) -> float:
@@ -109,8 +98,8 @@ def _main(parser, args) -> int:
     from torchtrack.cli import Interrupted, UsageError, set_threads
     set_threads(args.threads)
     from torchtrack.data.errors import SequenceError
-    from torchtrack.data.mocap import MotionSpecError, load_motion
-    from torchtrack.data.synthetic import RenderSettings, synthesize
+    from torchtrack.experiments.mocap import MotionSpecError, load_motion
+    from torchtrack.experiments.synthetic import RenderSettings, synthesize
     from torchtrack.track.results import prepare_run_folder
 
     if args.device == "auto":

@@ -242,7 +242,7 @@ def test_fit_body_shape_bad_input():
 # ----------------------------------------------------------------------------- real mocap
 def test_fit_real_deepmimic_walk():
     path = shared_path("mocap", "deepmimic", "humanoid3d_walk.txt")
-    mocap = pytest.importorskip("torchtrack.data.mocap")
+    mocap = pytest.importorskip("torchtrack.experiments.mocap")
     motion = mocap.load_motion(path)
     shape = fit_body_shape(motion)
     fit = fit_pose(shape, motion, return_residual=True)

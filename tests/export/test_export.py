@@ -9,7 +9,7 @@ import torch
 
 from torchtrack import load_keypoints, to_eval_joints
 from torchtrack.body import DOF_NAMES, JOINT_NAMES, BodyModel
-from torchtrack.data.mocap.bvh import parse_bvh, read_bvh
+from torchtrack.experiments.mocap.bvh import parse_bvh, read_bvh
 from torchtrack.export import FORMATS, export_run, load_run_motion, parse_filter, parse_formats
 from torchtrack.export.__main__ import main
 from torchtrack.export.bvh import euler_zxy_degrees

@@ -29,8 +29,8 @@ def _single_thread():
 @pytest.fixture(scope="session")
 def tiny_seq(tmp_path_factory) -> Path:
     """The tiny sequence (read-only: copy it with ``seq_copy`` to change it)."""
-    from torchtrack.data.mocap import load_motion
-    from torchtrack.data.synthetic.pipeline import synthesize
+    from torchtrack.experiments.mocap import load_motion
+    from torchtrack.experiments.synthetic.pipeline import synthesize
 
     out = tmp_path_factory.mktemp("tiny") / "walk"
     synthesize(load_motion("builtin:walk")[:2], out, views=2, size=(160, 120), seed=0,

@@ -282,7 +282,7 @@ def test_kill_9_during_the_sweep_then_rerun(tmp_path):
 
 # ------------------------------------------------------------------ Ctrl-C in the other commands
 def test_ctrl_c_during_synth_is_one_line(tmp_path, monkeypatch):
-    from torchtrack.data.synthetic.render import SceneRenderer
+    from torchtrack.experiments.synthetic.render import SceneRenderer
 
     def interrupted(self, *args, **kwargs):
         raise KeyboardInterrupt

@@ -9,7 +9,7 @@ import math
 import pytest
 
 from torchtrack import synth
-from torchtrack.data.mocap import load_motion, parse_bvh, read_bvh
+from torchtrack.experiments.mocap import load_motion, parse_bvh, read_bvh
 
 from .conftest import assert_clear_error, cli
 

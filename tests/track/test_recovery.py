@@ -3,7 +3,7 @@ import pytest
 import torch
 
 from torchtrack.body import BodyModel, canonical_pose
-from torchtrack.data.synthetic import default_rig
+from torchtrack.experiments.synthetic import default_rig
 from torchtrack.track import Tracker, TrackerConfig
 from torchtrack.track.recovery import RecoverySettings
 

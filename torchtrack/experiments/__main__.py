@@ -23,7 +23,7 @@ def _csv(text: str) -> tuple[str, ...]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from torchtrack.synth import parse_size
+    from torchtrack.cli import parse_size
 
     p = argparse.ArgumentParser(prog="python -m torchtrack.experiments", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)

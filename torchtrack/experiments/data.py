@@ -63,7 +63,7 @@ def _motions(pc: PaperConfig) -> tuple[list[tuple[str, object, str]], list[str]]
     of that name (a fallback, printed on stderr and noted in the report); any other name is a
     ConfigError listing the motions there are."""
     from torchtrack.config import ConfigError
-    from torchtrack.data.mocap import BUILTIN_MOTIONS, builtin_motion, load_motion
+    from torchtrack.experiments.mocap import BUILTIN_MOTIONS, builtin_motion, load_motion
 
     mocap = Path(pc.mocap).expanduser()
     found = available_motions(mocap)
@@ -106,7 +106,7 @@ def prepare_data(pc: PaperConfig, progress: bool = True) -> SweepData:
     else:
         import torch
 
-        from torchtrack.data.synthetic.pipeline import synthesize
+        from torchtrack.experiments.synthetic.pipeline import synthesize
 
         motions, notes = _motions(pc)
         cache = Path(pc.data_cache).expanduser()

@@ -25,7 +25,7 @@ MotionBuilder-style BVH files do; their OFFSET is the offset at the zero pose.
 
 The world is written Y up by default, as BVH viewers expect, by the proper rotation of -90
 degrees about x: a Z-up point (x, y, z) is written (x, z, -y) (the inverse of what
-:func:`torchtrack.data.mocap.bvh.read_bvh` applies to a Y-up file); ``up="z"`` keeps the
+:func:`torchtrack.experiments.mocap.bvh.read_bvh` applies to a Y-up file); ``up="z"`` keeps the
 world's axes. BVH cannot leave a frame out: a missing frame holds the nearest earlier pose
 (``motion.json`` and ``motion.csv`` flag those frames).
 """

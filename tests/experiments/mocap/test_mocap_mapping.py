@@ -4,8 +4,8 @@ from __future__ import annotations
 import pytest
 import torch
 
-from torchtrack.data.mocap.mapping import map_to_eval_joints, match_joints, split_side
-from torchtrack.data.mocap.motion import EVAL_JOINTS
+from torchtrack.experiments.mocap.mapping import map_to_eval_joints, match_joints, split_side
+from torchtrack.experiments.mocap.motion import EVAL_JOINTS
 
 
 def chain_parents(names):

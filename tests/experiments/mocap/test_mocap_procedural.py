@@ -4,9 +4,9 @@ from __future__ import annotations
 import pytest
 import torch
 
-from torchtrack.data.mocap.mapping import map_to_eval_joints
-from torchtrack.data.mocap.motion import EVAL_JOINTS, facing_direction
-from torchtrack.data.mocap.procedural import BUILTIN_MOTIONS, builtin_motion
+from torchtrack.experiments.mocap.mapping import map_to_eval_joints
+from torchtrack.experiments.mocap.motion import EVAL_JOINTS, facing_direction
+from torchtrack.experiments.mocap.procedural import BUILTIN_MOTIONS, builtin_motion
 
 i = EVAL_JOINTS.index
 

@@ -6,7 +6,7 @@ import math
 import pytest
 import torch
 
-from torchtrack.data.mocap.motion import (EVAL_JOINTS, Motion, facing_direction,
+from torchtrack.experiments.mocap.motion import (EVAL_JOINTS, Motion, facing_direction,
                                           place_on_floor_centred)
 
 

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from torchtrack.cli import UsageError
+
 from .amp import read_amp
 from .bvh import UNITS_M, BvhData, bvh_positions, detect_units, parse_bvh, read_bvh, stature_estimate
 from .deepmimic import read_deepmimic
@@ -29,7 +31,7 @@ __all__ = [
 ]
 
 
-class MotionSpecError(ValueError):
+class MotionSpecError(UsageError):
     """A motion named in a way no reader takes (an unknown ``builtin:`` kind or file suffix): a
     usage error, unlike a motion file that cannot be read."""
 

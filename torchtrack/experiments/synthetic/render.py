@@ -22,10 +22,10 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from torchtrack.cameras import Cameras
-from torchtrack.data.synthetic.person import BodyPrimitives
-from torchtrack.data.synthetic.raycast import capsule_hit, closest_on_segments, ellipsoid_hit
-from torchtrack.data.synthetic.scene import FLOOR, Room, default_room, trace_room
-from torchtrack.data.synthetic.textures import fractal_noise, smoothstep, stripes, value_noise
+from torchtrack.experiments.synthetic.person import BodyPrimitives
+from torchtrack.experiments.synthetic.raycast import capsule_hit, closest_on_segments, ellipsoid_hit
+from torchtrack.experiments.synthetic.scene import FLOOR, Room, default_room, trace_room
+from torchtrack.experiments.synthetic.textures import fractal_noise, smoothstep, stripes, value_noise
 
 __all__ = ["RenderSettings", "RenderedFrame", "SceneRenderer", "shade_person", "floor_shadow"]
 

@@ -2,7 +2,7 @@
 import pytest
 import torch
 
-from torchtrack.data.synthetic import default_rig, look_at
+from torchtrack.experiments.synthetic import default_rig, look_at
 
 
 def test_shapes_names_dtype():

@@ -4,8 +4,8 @@ from __future__ import annotations
 import pytest
 import torch
 
-from torchtrack.data.mocap import load_motion
-from torchtrack.data.synthetic import (RenderSettings, SceneRenderer, body_primitives,
+from torchtrack.experiments.mocap import load_motion
+from torchtrack.experiments.synthetic import (RenderSettings, SceneRenderer, body_primitives,
                                        default_rig, place_motion)
 
 SIZE = (160, 120)

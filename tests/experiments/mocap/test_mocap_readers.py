@@ -8,11 +8,11 @@ import pytest
 import torch
 
 from shared_data import SHARED_DATA, shared_path
-from torchtrack.data.mocap import load_motion, read_amp, read_bvh, read_deepmimic
-from torchtrack.data.mocap.amp import _Opaque, load_npy_object
-from torchtrack.data.mocap.bvh import bvh_positions, detect_units, parse_bvh, stature_estimate
-from torchtrack.data.mocap.mapping import map_to_eval_joints
-from torchtrack.data.mocap.motion import EVAL_JOINTS, facing_direction
+from torchtrack.experiments.mocap import load_motion, read_amp, read_bvh, read_deepmimic
+from torchtrack.experiments.mocap.amp import _Opaque, load_npy_object
+from torchtrack.experiments.mocap.bvh import bvh_positions, detect_units, parse_bvh, stature_estimate
+from torchtrack.experiments.mocap.mapping import map_to_eval_joints
+from torchtrack.experiments.mocap.motion import EVAL_JOINTS, facing_direction
 
 BONES_MM = {  # (a, b): plausible adult range of |a - b| (median over frames)
     ("l_shoulder", "l_elbow"): (200, 400), ("r_shoulder", "r_elbow"): (200, 400),

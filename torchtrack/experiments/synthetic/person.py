@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from torchtrack.data.mocap import EVAL_JOINTS, Motion, facing_direction, split_side
+from torchtrack.experiments.mocap import EVAL_JOINTS, Motion, facing_direction, split_side
 
 __all__ = ["BodyPrimitives", "Material", "body_primitives", "subject_scale", "REFERENCE_LEG_TORSO_MM",
            "CAPSULE_NAMES", "ELLIPSOID_NAMES", "ANKLE_HEIGHT_MM"]

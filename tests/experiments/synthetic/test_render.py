@@ -4,9 +4,9 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from torchtrack.data.synthetic import (RenderSettings, SceneRenderer, body_primitives, default_rig,
+from torchtrack.experiments.synthetic import (RenderSettings, SceneRenderer, body_primitives, default_rig,
                                        default_room, trace_room)
-from torchtrack.data.synthetic.scene import BOX, FLOOR, WALL
+from torchtrack.experiments.synthetic.scene import BOX, FLOOR, WALL
 
 
 def _dilate(masks: torch.Tensor, px: int) -> torch.Tensor:

@@ -4,8 +4,8 @@ import math
 import pytest
 import torch
 
-from torchtrack.data.synthetic import default_rig, default_room
-from torchtrack.data.synthetic.rig import DEFAULT_DISTANCE_MM, distance_rig
+from torchtrack.experiments.synthetic import default_rig, default_room
+from torchtrack.experiments.synthetic.rig import DEFAULT_DISTANCE_MM, distance_rig
 from torchtrack.experiments import benchmark as bm
 
 

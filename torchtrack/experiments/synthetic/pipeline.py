@@ -24,11 +24,11 @@ import torch
 from torchtrack.body import BodyShape
 from torchtrack.body.fit import fit_body_shape, fit_pose
 from torchtrack.cameras import Cameras
-from torchtrack.data.mocap import Motion
-from torchtrack.data.synthetic.person import BodyPrimitives, body_primitives, foot_points, subject_scale
-from torchtrack.data.synthetic.render import RenderSettings, SceneRenderer
-from torchtrack.data.synthetic.rig import default_rig, distance_rig
-from torchtrack.data.synthetic.scene import Room, default_room
+from torchtrack.experiments.mocap import Motion
+from torchtrack.experiments.synthetic.person import BodyPrimitives, body_primitives, foot_points, subject_scale
+from torchtrack.experiments.synthetic.render import RenderSettings, SceneRenderer
+from torchtrack.experiments.synthetic.rig import default_rig, distance_rig
+from torchtrack.experiments.synthetic.scene import Room, default_room
 from torchtrack.data.writer import SequenceWriter
 
 __all__ = ["place_motion", "floor_height", "cone_radii", "synthesize"]
@@ -110,7 +110,7 @@ def synthesize(motion: Motion, out: str | Path, *, views: int = 4,
         progress: show a tqdm progress bar.
         source: where the motion came from (stored in the metadata).
         distance_mm: where `cameras` is None: the corner cameras stand this far from the room's
-            centre at 1 m height (:func:`~torchtrack.data.synthetic.rig.distance_rig`; the
+            centre at 1 m height (:func:`~torchtrack.experiments.synthetic.rig.distance_rig`; the
             room, and its furniture, move with them); None: the default rig (about 3.58 m).
         fov_deg: the default rig's horizontal field of view (a narrower one makes the person
             taller in the images).
@@ -187,7 +187,7 @@ def synthesize(motion: Motion, out: str | Path, *, views: int = 4,
             "render": {"noise_std": st.noise_std, "gain_jitter": st.gain_jitter,
                        "colour_jitter": st.colour_jitter, "shadow": st.shadow,
                        "blur_sigma": st.blur_sigma, "light_direction": list(st.light_direction)},
-            "renderer": "torchtrack.data.synthetic (capsules and ellipsoids, not the cone model)",
+            "renderer": "torchtrack.experiments.synthetic (capsules and ellipsoids, not the cone model)",
         },
     )
     return out

@@ -2,9 +2,9 @@ import math
 
 import torch
 
-from torchtrack.data.synthetic.raycast import (closest_on_segments, intersect_capsules,
+from torchtrack.experiments.synthetic.raycast import (closest_on_segments, intersect_capsules,
                                                intersect_ellipsoids)
-from torchtrack.data.synthetic.textures import fractal_noise, hash2, stripes, value_noise
+from torchtrack.experiments.synthetic.textures import fractal_noise, hash2, stripes, value_noise
 
 f64 = torch.float64
 

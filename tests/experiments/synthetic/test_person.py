@@ -3,10 +3,10 @@ import torch
 
 from torchtrack.body import BodyShape
 from torchtrack.body.fit import fit_body_shape
-from torchtrack.data.mocap import load_motion
-from torchtrack.data.synthetic import (body_primitives, cone_radii, floor_height, place_motion,
+from torchtrack.experiments.mocap import load_motion
+from torchtrack.experiments.synthetic import (body_primitives, cone_radii, floor_height, place_motion,
                                        subject_scale)
-from torchtrack.data.synthetic.person import CAPSULE_NAMES, ELLIPSOID_NAMES
+from torchtrack.experiments.synthetic.person import CAPSULE_NAMES, ELLIPSOID_NAMES
 
 
 @pytest.fixture(scope="module")

@@ -6,12 +6,12 @@
 - `SceneRenderer`: ray-cast rendering of frames, masks and empty-scene plates.
 - `synthesize`: mocap -> placed, fitted, rendered sequence on disk (`python -m torchtrack.synth`).
 """
-from torchtrack.data.synthetic.person import (BodyPrimitives, Material, body_primitives, foot_points,
+from torchtrack.experiments.synthetic.person import (BodyPrimitives, Material, body_primitives, foot_points,
                                               subject_scale)
-from torchtrack.data.synthetic.render import RenderedFrame, RenderSettings, SceneRenderer
-from torchtrack.data.synthetic.rig import default_rig, look_at
-from torchtrack.data.synthetic.scene import Room, RoomHit, default_room, trace_room
-from torchtrack.data.synthetic.pipeline import cone_radii, floor_height, place_motion, synthesize
+from torchtrack.experiments.synthetic.render import RenderedFrame, RenderSettings, SceneRenderer
+from torchtrack.experiments.synthetic.rig import default_rig, look_at
+from torchtrack.experiments.synthetic.scene import Room, RoomHit, default_room, trace_room
+from torchtrack.experiments.synthetic.pipeline import cone_radii, floor_height, place_motion, synthesize
 
 __all__ = [
     "BodyPrimitives", "Material", "body_primitives", "foot_points", "subject_scale",

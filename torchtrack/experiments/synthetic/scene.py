@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import torch
 from torch import Tensor
 
-from torchtrack.data.synthetic.textures import fractal_noise, grid_lines, hash2, stripes, value_noise
+from torchtrack.experiments.synthetic.textures import fractal_noise, grid_lines, hash2, stripes, value_noise
 
 __all__ = ["Room", "RoomHit", "default_room", "trace_room", "FLOOR", "WALL", "CEILING", "BOX"]
 

@@ -6,9 +6,9 @@ import math
 import pytest
 import torch
 
-from torchtrack.data.mocap.bvh import (UNITS_M, bvh_positions, bvh_to_motion, detect_units,
+from torchtrack.experiments.mocap.bvh import (UNITS_M, bvh_positions, bvh_to_motion, detect_units,
                                        parse_bvh, read_bvh, stature_estimate)
-from torchtrack.data.mocap.mapping import map_to_eval_joints
+from torchtrack.experiments.mocap.mapping import map_to_eval_joints
 
 SMALL = """HIERARCHY
 ROOT Hips
