@@ -6,7 +6,11 @@ from dataclasses import dataclass, field
 import torch
 from torch import Tensor
 
-from torchtrack.optim import Bounds, default_spread
+from torchtrack.optim import Bounds
+from torchtrack.track.optimisers import body_spread
+
+#: The body's spread (0.1 rad / 100 mm): the scale of :func:`sphere_problem`.
+SPREAD = body_spread()
 
 
 @dataclass
@@ -40,7 +44,7 @@ def sphere_problem(device, dtype, seed: int = 1):
     The optimum lies about one default spread per DOF away from ``mean``; costs are in units of
     the default spread (0.1 rad / 100 mm), so every DOF counts alike.
     """
-    scale = default_spread(31, dtype=dtype, device=device)
+    scale = torch.tensor(SPREAD, dtype=dtype, device=device)
     mean = torch.zeros(31, dtype=dtype, device=device)
     mean[3:6] = torch.tensor([100.0, -50.0, 900.0], dtype=dtype, device=device)
     bounds = Bounds(mean - 4 * scale, mean + 4 * scale)

@@ -8,7 +8,7 @@ import torch
 
 from torchtrack.optim import APF, Bounds, annealing_beta, survival_rate
 
-from ._toy import CountingCost, sphere_problem
+from ._toy import SPREAD, CountingCost, sphere_problem
 
 
 def test_survival_rate_limits():
@@ -53,7 +53,7 @@ def test_bisection_degenerate_costs():
 
 def test_each_layer_survives_at_half(dtype):
     mean, bounds, cost, _ = sphere_problem(torch.device("cpu"), dtype)
-    apf = APF(particles=500, layers=5)
+    apf = APF(particles=500, layers=5, noise_std=SPREAD)
     g = torch.Generator().manual_seed(0)
     state = apf.init(mean, bounds, g)
     layers = 0
@@ -88,7 +88,7 @@ def test_noise_shrinks_every_layer_and_never_returns_to_full():
 
 def test_previous_cloud_is_carried():
     mean, bounds, cost, _ = sphere_problem(torch.device("cpu"), torch.float64)
-    apf = APF(particles=100, layers=2)
+    apf = APF(particles=100, layers=2, noise_std=SPREAD)
     g = torch.Generator().manual_seed(0)
     _, last = apf.run(cost, mean, bounds, g)
     state = apf.init(mean, bounds, g, previous=last)

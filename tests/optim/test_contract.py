@@ -19,7 +19,7 @@ def _noise(scale: torch.Tensor) -> tuple[float, ...]:
 
 # Each case: name -> a factory of (optimiser) given the problem's scale [31].
 CASES = {
-    "pso": lambda scale: PSO(particles=30, inertia_c=60),
+    "pso": lambda scale: PSO(particles=30, inertia_c=60, spread=tuple(scale.double().tolist())),
     "hpso": lambda scale: body_hpso(particles=5, inertia_c=10),
     "hpso_parallel": lambda scale: body_hpso(particles=5, inertia_c=10, mode="parallel"),
     "hpso_two_pass": lambda scale: body_hpso(particles=5, inertia_c=5, passes=2),

@@ -9,7 +9,7 @@ import torch
 from torchtrack.optim import PF, Bounds, boltzmann_weights, multinomial_resample, systematic_resample
 from torchtrack.optim.particles import diffuse, resample
 
-from ._toy import sphere_problem
+from ._toy import SPREAD, sphere_problem
 
 W = torch.tensor([0.1, 0.2, 0.05, 0.4, 0.25, 0.0], dtype=torch.float64)
 
@@ -70,7 +70,7 @@ def test_diffusion_std_and_clamp():
 
 def test_step_weights_and_estimates(dtype):
     mean, bounds, cost, scale = sphere_problem(torch.device("cpu"), dtype)
-    pf = PF(particles=300, beta=0.7)
+    pf = PF(particles=300, beta=0.7, noise_std=SPREAD)
     g = torch.Generator().manual_seed(0)
     state = pf.step(pf.init(mean, bounds, g), cost, g)
     assert state.particles.shape == (300, 31) and state.costs.shape == (300,)
@@ -85,7 +85,7 @@ def test_step_weights_and_estimates(dtype):
 
 def test_init_point_mass_gaussian_and_previous(dtype):
     mean, bounds, cost, scale = sphere_problem(torch.device("cpu"), dtype)
-    pf = PF(particles=200)
+    pf = PF(particles=200, noise_std=SPREAD)
     g = torch.Generator().manual_seed(0)
     fresh = pf.init(mean, bounds, g)
     assert torch.equal(fresh.particles, mean.expand(200, -1))
@@ -93,11 +93,11 @@ def test_init_point_mass_gaussian_and_previous(dtype):
     wide = pf.init(mean, bounds, g, spread=2 * scale)
     assert float((wide.particles.std(0) / scale).mean()) == pytest.approx(2.0, rel=0.2)
     done = pf.step(fresh, cost, g)
-    carried = PF(particles=50).init(mean * 0 + 1e9, bounds, g, previous=done)  # mean unused
+    carried = PF(particles=50, noise_std=SPREAD).init(mean * 0 + 1e9, bounds, g, previous=done)  # mean unused
     assert torch.equal(carried.particles, done.particles)
     assert torch.equal(carried.weights, done.weights)
     assert carried.evaluations == 0 and carried.steps == 0
-    nxt = PF(particles=50).step(carried, cost, g)  # resampled from 200 down to 50
+    nxt = PF(particles=50, noise_std=SPREAD).step(carried, cost, g)  # resampled from 200 down to 50
     assert nxt.particles.shape == (50, 31)
 
 
@@ -111,7 +111,7 @@ def test_config_validation():
     with pytest.raises(ValueError, match="noise_std"):
         PF(noise_std=(0.1,) * 5).init(torch.zeros(31), sphere_problem(
             torch.device("cpu"), torch.float32)[1], torch.Generator())
-    with pytest.raises(ValueError, match="31-DOF"):
+    with pytest.raises(ValueError, match="noise_std .* got None"):   # no default scale in the search
         PF().init(torch.zeros(3), Bounds(-torch.ones(3), torch.ones(3)), torch.Generator())
     assert PF(noise_std=[0.1] * 31).noise_std == (0.1,) * 31
     assert PF(noise_std=torch.ones(2)).noise_std == (1.0, 1.0)

@@ -10,7 +10,7 @@ from torchtrack.optim import PSO, Bounds, global_best, inertia_weights, update_p
 from torchtrack.optim import update_position, update_velocity
 from torchtrack.optim.pso import swarm_iteration
 
-from ._toy import CountingCost, sphere_problem
+from ._toy import SPREAD, CountingCost, sphere_problem
 
 
 def _brute_force_count(a, c, w_min):
@@ -107,7 +107,7 @@ def test_swarm_iteration_holds_unmasked_dofs_bitwise():
 
 def test_subset_pso_moves_only_its_dims(dtype):
     mean, bounds, cost, _ = sphere_problem(torch.device("cpu"), dtype)
-    opt = PSO(particles=8, inertia_c=10, dims=(3, 4, 5, 26))
+    opt = PSO(particles=8, inertia_c=10, dims=(3, 4, 5, 26), spread=SPREAD)
     counting = CountingCost(cost, keep=True)
     est, state = opt.run(counting, mean, bounds, torch.Generator().manual_seed(0))
     others = [i for i in range(31) if i not in opt.dims]
@@ -116,12 +116,12 @@ def test_subset_pso_moves_only_its_dims(dtype):
     assert torch.equal(est[others], mean[others])
     assert bool((rows[:, list(opt.dims)] != mean[list(opt.dims)]).all())
     with pytest.raises(ValueError, match="dims < D"):
-        PSO(dims=(31,)).init(mean, bounds, torch.Generator())
+        PSO(dims=(31,), spread=SPREAD).init(mean, bounds, torch.Generator())
 
 
 def test_best_cost_never_increases():
     mean, bounds, cost, _ = sphere_problem(torch.device("cpu"), torch.float64)
-    opt = PSO(particles=10, inertia_c=20)
+    opt = PSO(particles=10, inertia_c=20, spread=SPREAD)
     g = torch.Generator().manual_seed(0)
     state = opt.init(mean, bounds, g)
     costs = []

@@ -42,3 +42,25 @@ def test_configs_are_frozen_and_hashable():
     with pytest.raises(dataclasses.FrozenInstanceError):
         opt.particles = 2
     assert len({PSO(), PSO(), body_hpso(), PF(noise_std=[0.1] * 31), APF()}) == 4
+
+
+def test_search_has_no_scale_the_body_gives_its_spread():
+    import torch
+
+    from torchtrack.body.dofs import NUM_DOFS, TRANSLATION_DOFS
+    from torchtrack.optim import Bounds
+    from torchtrack.track import make_optimiser as tracker_optimiser
+    from torchtrack.track.optimisers import body_spread
+
+    mean = torch.zeros(4)
+    with pytest.raises(ValueError, match="spread .* got None"):      # torchtrack.optim knows no angles or mm
+        PSO().init(mean, Bounds(mean - 1, mean + 1), torch.Generator())
+    # the body's spread: 0.1 rad per angle, 100 mm per translation, bitwise in either dtype
+    for dtype in (torch.float32, torch.float64):
+        want = torch.full((NUM_DOFS,), 0.1, dtype=dtype)
+        want[list(TRANSLATION_DOFS)] = 100.0
+        assert torch.equal(torch.tensor(body_spread(), dtype=dtype), want)
+    for name, field in (("pso", "spread"), ("hpso", "spread"), ("pf", "noise_std"), ("apf", "noise_std")):
+        assert getattr(tracker_optimiser(name), field) == body_spread()
+        assert getattr(tracker_optimiser(name, **{field: 0.5}), field) == 0.5
+    assert body_hpso().spread == body_spread()

@@ -8,8 +8,8 @@ import pytest
 import torch
 
 from torchtrack import BackgroundModel, BodyModel, PoseCost, load_sequence, observe
-from torchtrack.optim import APF, PF, PSO, Bounds
-from torchtrack.track.optimisers import body_hpso
+from torchtrack.optim import PF, Bounds
+from torchtrack.track.optimisers import body_hpso, make_optimiser
 from torchtrack.body import default_limits
 
 
@@ -44,8 +44,10 @@ def observe_like(cost):
     return SimpleNamespace(edges=cost.edges[:, None], foreground=cost.foreground[:, None])
 
 
-@pytest.mark.parametrize("make", [lambda: body_hpso(particles=4, inertia_c=3), lambda: PSO(particles=8, inertia_c=5),
-                                  lambda: PF(particles=30), lambda: APF(particles=20, layers=2)],
+@pytest.mark.parametrize("make", [lambda: body_hpso(particles=4, inertia_c=3),     # the body's spreads
+                                  lambda: make_optimiser("pso", particles=8, inertia_c=5),
+                                  lambda: make_optimiser("pf", particles=30),
+                                  lambda: make_optimiser("apf", particles=20, layers=2)],
                          ids=["hpso", "pso", "pf", "apf"])
 def test_searches_never_pick_a_nan_particle(problem, make):
     seq, cost = problem

@@ -24,7 +24,7 @@ PSO/HPSO re-sample their swarms around ``mean`` and ignore it):
 (torch.Size([6]), True)
 """
 from torchtrack.optim.apf import APF, APFState, annealing_beta
-from torchtrack.optim.base import CostFn, Optimiser, default_spread
+from torchtrack.optim.base import CostFn, Optimiser
 from torchtrack.optim.bounds import Bounds
 from torchtrack.optim.descent import Descent, pose_scale
 from torchtrack.optim.hpso import HPSO, HPSO_PAPER, HPSO_TRACKING, HPSOState
@@ -51,7 +51,7 @@ from torchtrack.optim.registry import OPTIMISERS, make_optimiser, optimiser_fiel
 __all__ = [
     "APF", "APFState", "Bounds", "CostFn", "Descent", "HPSO", "HPSO_PAPER", "HPSO_TRACKING", "HPSOState", "OPTIMISERS",
     "Optimiser", "PF", "PFState", "PSO", "PSOState", "annealing_beta", "boltzmann_weights",
-    "default_spread", "diffuse", "global_best", "inertia_weights", "make_optimiser",
+    "diffuse", "global_best", "inertia_weights", "make_optimiser",
     "multinomial_resample", "optimiser_fields", "pose_scale", "resample", "survival_rate",
     "systematic_resample", "update_personal_best", "update_position", "update_velocity",
 ]

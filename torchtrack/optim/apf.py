@@ -117,8 +117,8 @@ class APF(RunLoop):
         particles: N per layer (1440: Setup A; 600: Setup B).
         layers: M (5).
         survival: the target survival rate of each layer's weights (0.5).
-        noise_std: layer 0's diffusion std, a float or D floats; None: 0.1 rad / 100 mm
-            (D = 31 only).
+        noise_std: layer 0's diffusion std, a float or D floats (required by ``init``;
+            :func:`torchtrack.track.make_optimiser` sets the body's 0.1 rad / 100 mm).
         shrink: the std's factor per layer (sqrt(0.5): the covariance halves).
         resampling: ``"systematic"`` or ``"multinomial"``.
         estimate_kind: ``"mean"`` (weighted mean) or ``"best"`` (lowest-cost particle).

@@ -1,4 +1,4 @@
-"""What every optimiser shares: the interface, input checks, default spreads, the run loop.
+"""What every optimiser shares: the interface, input checks, std fields, the run loop.
 
 Every optimiser is a frozen config dataclass whose methods are pure state transitions:
 
@@ -25,44 +25,27 @@ from typing import Any, Protocol, runtime_checkable
 import torch
 from torch import Tensor
 
-from torchtrack.body.dofs import NUM_DOFS, TRANSLATION_DOFS
 from torchtrack.optim.bounds import Bounds
 
 #: ``cost(particles [N, D]) -> [N]``, lower is better.
 CostFn = Callable[[Tensor], Tensor]
 
-#: Default std of the Gaussian around the previous best pose (covariance 0.01 in rad and m).
-ANGLE_STD_RAD = 0.1
-TRANSLATION_STD_MM = 100.0
-
-
-def default_spread(num_dofs: int, *, dtype: torch.dtype, device: torch.device) -> Tensor:
-    """[D] the design's default std: 0.1 rad per angle, 100 mm per translation DOF.
-
-    Only defined for the 31-DOF pose (which DOFs are translations is known there); other
-    dimensionalities must pass their std explicitly.
-    """
-    if num_dofs != NUM_DOFS:
-        raise ValueError(
-            f"the default spread is defined for the {NUM_DOFS}-DOF pose only, got D = {num_dofs}; "
-            f"pass spread / noise_std [D] explicitly"
-        )
-    std = torch.full((num_dofs,), ANGLE_STD_RAD, dtype=dtype, device=device)
-    std[list(TRANSLATION_DOFS)] = TRANSLATION_STD_MM
-    return std
-
-
 def resolve_std(value: Tensor | Sequence[float] | float | None, like: Tensor, name: str) -> Tensor:
-    """A std given as None (the default spread), a scalar or [D] -> [D] on ``like``'s device/dtype.
+    """A std given as a scalar or [D] -> [D] on ``like``'s device/dtype.
+
+    The search knows no scale of its own (which DOFs are angles, which are millimetres is the
+    caller's knowledge): None is an error naming ``name``; :func:`torchtrack.track.make_optimiser`
+    gives the body's spread.
 
     Args:
-        value: None, a float, a sequence of D floats or a tensor [D].
+        value: a float, a sequence of D floats or a tensor [D].
         like: [D] the pose whose device, dtype and D the result takes.
         name: the argument's name, for error messages.
     """
     d = like.shape[-1]
     if value is None:
-        return default_spread(d, dtype=like.dtype, device=like.device)
+        raise ValueError(f"expected {name} [{d}] or a scalar, got None: the search has no default scale "
+                         f"(torchtrack.track.make_optimiser gives the body's)")
     std = torch.as_tensor(value, dtype=like.dtype, device=like.device)
     if std.ndim == 0:
         std = std.expand(d).clone()

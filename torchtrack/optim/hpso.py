@@ -26,6 +26,7 @@ from torch import Tensor
 from torchtrack.optim.base import (
     CostFn,
     RunLoop,
+    as_std_field,
     check_choice,
     check_inputs,
     check_positive_int,
@@ -114,6 +115,9 @@ class HPSO(RunLoop):
         passes: the whole hierarchy run this many times a frame (our extension; 1: the paper).
             With ``inertia_c`` divided by as much, the budget stays the paper's, and the position
             and orientation are searched again after the limbs.
+        spread: the swarms' std around the current best where ``init`` is given none, a float or
+            D floats; None: ``init`` needs its ``spread`` (:func:`torchtrack.track.make_optimiser`
+            sets the body's 0.1 rad / 100 mm).
     """
 
     particles: int = 10
@@ -126,10 +130,12 @@ class HPSO(RunLoop):
     mode: str = "sequential"
     stages: tuple[tuple[int, ...], ...] | None = None
     passes: int = 1
+    spread: float | tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         check_positive_int("particles", self.particles)
         check_positive_int("passes", self.passes)
+        object.__setattr__(self, "spread", as_std_field(self.spread))
         if not (self.c1 >= 0 and self.c2 >= 0):
             raise ValueError(f"expected c1, c2 >= 0, got {self.c1}, {self.c2}")
         inertia_weights(float(self.inertia_a), float(self.inertia_c), float(self.w_min))
@@ -187,8 +193,8 @@ class HPSO(RunLoop):
             mean: [D] the previous frame's best pose.
             bounds: D-dimensional limits (moved onto the mean's device/dtype).
             generator: on the mean's device (unused here; each stage samples its swarms).
-            spread: [D] std of each swarm's initial Gaussian around the current best;
-                None: 0.1 rad / 100 mm (D = 31 only).
+            spread: [D] (or a scalar) std of each swarm's initial Gaussian around the current
+                best; None: the config's ``spread``.
             previous: ignored (see the class docstring); None or an :class:`HPSOState`.
         """
         bounds = check_inputs(mean, bounds, generator)
@@ -201,7 +207,7 @@ class HPSO(RunLoop):
         return HPSOState(
             best=best,
             best_cost=torch.full((), math.inf, dtype=mean.dtype, device=mean.device),
-            spread=resolve_std(spread, mean, "spread"),
+            spread=resolve_std(self.spread if spread is None else spread, mean, "spread"),
             bounds=bounds,
             particles=best[None],
             stage=0,

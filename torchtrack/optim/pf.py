@@ -98,7 +98,8 @@ class PF(RunLoop):
     Attributes:
         particles: N (7200: Setup A; 3000: Setup B).
         noise_std: the motion model's std, a float or D floats (the training motion's largest
-            inter-frame difference); None: 0.1 rad / 100 mm (D = 31 only).
+            inter-frame difference), required by ``init`` (:func:`torchtrack.track.make_optimiser`
+            sets the body's 0.1 rad / 100 mm).
         beta: inverse temperature of ``w ∝ exp(-beta * cost)`` (20).
         resampling: ``"systematic"`` or ``"multinomial"``.
         estimate_kind: ``"mean"`` (weighted mean) or ``"best"`` (lowest-cost particle).

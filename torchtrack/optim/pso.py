@@ -28,6 +28,7 @@ from torch import Tensor
 from torchtrack.optim.base import (
     CostFn,
     RunLoop,
+    as_std_field,
     check_inputs,
     check_positive_int,
     check_previous,
@@ -257,6 +258,9 @@ class PSO(RunLoop):
         inertia_c: C, ``c`` is stepped by ``ln(10 A) / C`` per iteration (60).
         w_min: the search ends once ``w < w_min`` (0.1).
         dims: framework indices of the DOFs searched, or None for all.
+        spread: the initial swarm's std around ``mean`` where ``init`` is given none, a float or
+            D floats; None: ``init`` needs its ``spread`` (:func:`torchtrack.track.make_optimiser`
+            sets the body's 0.1 rad / 100 mm).
     """
 
     particles: int = 10
@@ -266,9 +270,11 @@ class PSO(RunLoop):
     inertia_c: float = 60.0
     w_min: float = 0.1
     dims: tuple[int, ...] | None = None
+    spread: float | tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         check_positive_int("particles", self.particles)
+        object.__setattr__(self, "spread", as_std_field(self.spread))
         if not (self.c1 >= 0 and self.c2 >= 0):
             raise ValueError(f"expected c1, c2 >= 0, got {self.c1}, {self.c2}")
         inertia_weights(float(self.inertia_a), float(self.inertia_c), float(self.w_min))
@@ -302,13 +308,13 @@ class PSO(RunLoop):
                 ``dims`` are held at it.
             bounds: D-dimensional limits (moved onto the mean's device/dtype).
             generator: on the mean's device.
-            spread: [D] std of the initial Gaussian; None: 0.1 rad / 100 mm (D = 31 only).
+            spread: [D] (or a scalar) std of the initial Gaussian; None: the config's ``spread``.
             previous: ignored (see the class docstring); None or a :class:`PSOState`.
         """
         bounds = check_inputs(mean, bounds, generator)
         d = mean.shape[0]
         check_previous(previous, PSOState, d)
-        std = resolve_std(spread, mean, "spread")
+        std = resolve_std(self.spread if spread is None else spread, mean, "spread")
         base = bounds.clamp(mean)
         mask = None
         if self.dims is not None:
