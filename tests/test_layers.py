@@ -7,6 +7,7 @@ functions), not from running it.
 - Nothing imports :mod:`torchtrack.run` (the demo's CLI).
 - :mod:`torchtrack.optim` imports nothing from :mod:`torchtrack.body`: the searches get the
   body's hierarchy and spreads from their caller.
+- No module of the package is over 600 lines.
 """
 from __future__ import annotations
 
@@ -88,3 +89,9 @@ def test_nothing_imports_the_run_cli(graph):
 def test_optim_imports_nothing_from_body(graph):
     optim = lambda m: _within(m, "torchtrack.optim")  # noqa: E731
     assert _violations(graph, optim, lambda t: _within(t, "torchtrack.body")) == []
+
+
+def test_no_module_over_600_lines():
+    long = {str(p.relative_to(ROOT.parent)): n for p in sorted(ROOT.rglob("*.py"))
+            if (n := len(p.read_text().splitlines())) > 600}
+    assert long == {}
