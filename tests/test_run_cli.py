@@ -5,7 +5,7 @@ The sequence is rendered once per module by the demo path itself (no ``--data``,
 uninterrupted reference run, and the other tests track its rendered folder with ``--data``.
 Every run uses a particle filter of 50 particles from the given initial pose and a background
 model fitted on 3 of the 20 empty-scene plates, so that a frame costs about a second on two
-CPU cores.
+CPU cores; one test (the pinned demo result) runs the demo's own settings on that render.
 """
 from __future__ import annotations
 
@@ -310,3 +310,32 @@ def test_prediction_is_the_damped_step_within_the_limits(walk):
     assert float(out[10]) == float(tracker.bounds.lower[10])
     with pytest.raises(ValueError, match="tracker.predict"):
         TrackerConfig(predict=-1)
+
+
+#: The demo's mean joint error on its 3-frame 160x120 render with the two-way term off, mm.
+#: Regenerate (the full digits are ``summary.mean_error_mm`` in OUT/metrics.json):
+#:     python -m torchtrack.run --set demo.frames=3 --set "demo.size=[160,120]" \
+#:         --set likelihood.bidirectional_weight=0 --out /tmp/pin
+#: The two-way silhouette term is off because its inner loop takes the widest vector code the
+#: CPU has, with fused multiply-adds (torchtrack.likelihood.op), so its rounding, and through
+#: the search the whole track, can differ between CPUs with and without AVX-512. Without it the
+#: likelihood gives the same bits on either kernel set; on an AVX-512 Xeon the value measured
+#: 77.26222 mm with the default kernels and 77.26218 mm with TORCHTRACK_SIMD=scalar and
+#: ATEN_CPU_CAPABILITY=default (torch's non-vectorised kernels, which round the observation's
+#: float32 sums differently), the same with 1 or 2 threads: the 0.5 mm tolerance is CPU-
+#: independent with a wide margin while still catching any change to what the tracker does.
+PINNED_DEMO_ERROR_MM = 77.2622
+
+
+def test_demo_result_is_pinned(walk, tmp_path):
+    """The demo's pipeline and settings (HPSO, 3 passes of 10 particles, the given start, the
+    20-plate background model) on the fixed 3-frame render: the error the code produces."""
+    out = tmp_path / "pinned"
+    argv = [*DEMO, "--set", f"demo.cache={walk.parent}", "--set", "likelihood.bidirectional_weight=0",
+            "--set", "overlays=0", "--overlay-video", "off", "--device", "cpu", "--quiet", "--out", str(out)]
+    with contextlib.redirect_stderr(io.StringIO()), contextlib.redirect_stdout(io.StringIO()):
+        assert run_module.main(argv) == 0
+    summary = json.loads((out / "metrics.json").read_text())["summary"]
+    assert summary["frames"] == 3 and summary["lost_frames"] == 0
+    assert summary["algo"] == "hpso" and summary["evaluations_per_frame"] == 7200.0
+    assert summary["mean_error_mm"] == pytest.approx(PINNED_DEMO_ERROR_MM, abs=0.5)
