@@ -66,8 +66,8 @@ class Cameras:
             (None, a bool for all views or any bool sequence is accepted).
 
     K, dist, R and t share one floating dtype and device; image_size and fisheye live on
-    that device. A set whose views are all pinhole projects exactly as before the fisheye
-    model existed (the same operations).
+    that device. A set whose views are all pinhole runs the pinhole operations only (no fisheye
+    branch, no device sync to choose one).
     The class holds no state besides its fields: `.to()` and `.select()` return new sets.
     """
 
