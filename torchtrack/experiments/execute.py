@@ -77,6 +77,10 @@ def _recovery(spec: RunSpec, device: torch.device) -> dict:
     class Capture:
         carry = None
 
+        @property
+        def previous(self):       # the frames a resumed run had written (Tracker.track reads them)
+            return writer.previous
+
         def write(self, result, carry):
             writer.write(result, carry)
             Capture.carry = carry
