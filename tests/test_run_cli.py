@@ -339,3 +339,18 @@ def test_demo_result_is_pinned(walk, tmp_path):
     assert summary["frames"] == 3 and summary["lost_frames"] == 0
     assert summary["algo"] == "hpso" and summary["evaluations_per_frame"] == 7200.0
     assert summary["mean_error_mm"] == pytest.approx(PINNED_DEMO_ERROR_MM, abs=0.5)
+
+
+def test_bare_filters_get_the_bodys_spread(walk):
+    """A PF() or APF() handed straight to the Tracker diffuses by the body's spread."""
+    from torchtrack.body import BodyModel, BodyShape
+    from torchtrack.data import load_sequence
+    from torchtrack.optim.apf import APF
+    from torchtrack.optim.pf import PF
+    from torchtrack.track.optimisers import body_spread
+    cams = load_sequence(walk).cameras
+    for bare in (PF(particles=8), APF(particles=8, layers=2)):
+        tracker = Tracker(BodyModel(BodyShape.default()), cams, bare)
+        assert tuple(tracker.optimiser.noise_std) == tuple(body_spread())
+    given = PF(particles=8, noise_std=0.5)
+    assert Tracker(BodyModel(BodyShape.default()), cams, given).optimiser is given

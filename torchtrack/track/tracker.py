@@ -237,6 +237,11 @@ class Tracker(Initialiser):
         self.initial_pose = initial_pose
         self.dtype, self.device = model.dtype, model.device
         self.cameras = cameras.to(device=self.device, dtype=self.dtype)
+        if getattr(optimiser, "noise_std", 0) is None:      # a bare PF() / APF(): the body's spread
+            from dataclasses import replace as _replace
+
+            from .optimisers import body_spread
+            optimiser = _replace(optimiser, noise_std=body_spread())
         self.optimiser = optimiser
         self.config = config
         self.likelihood = likelihood
