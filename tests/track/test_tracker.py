@@ -12,7 +12,7 @@ from types import SimpleNamespace
 import pytest
 import torch
 
-import torchtrack.track.init as init_module
+from torchtrack.track.init import InitSearches
 from shared_data import shared_path
 from torchtrack.body import BodyModel, canonical_pose, default_std
 from torchtrack.data import SequenceWriter, load_sequence
@@ -61,15 +61,15 @@ def reuse_observation(tracker: Tracker, observation) -> Tracker:
 
 
 @pytest.fixture
-def small_init(monkeypatch):
-    """The first-frame search with a tiny HPSO instead of the paper's 7200 evaluations."""
-    monkeypatch.setattr(init_module, "body_hpso", lambda **_: tiny_hpso())
-    return tiny_hpso().budget
+def small_init():
+    """The first-frame searches with a tiny HPSO instead of the paper's 7200 evaluations
+    (``make_tracker(..., init_searches=small_init.searches)``; ``small_init.budget`` its evaluations)."""
+    return SimpleNamespace(searches=InitSearches(hpso=lambda **_: tiny_hpso()), budget=tiny_hpso().budget)
 
 
-def make_tracker(seq, optimiser, dtype=torch.float32, device="cpu", **config) -> Tracker:
+def make_tracker(seq, optimiser, dtype=torch.float32, device="cpu", init_searches=InitSearches(), **config) -> Tracker:
     model = BodyModel(seq.body_shape).to(device=device, dtype=dtype)
-    return Tracker(model, seq.cameras, optimiser, config=TrackerConfig(**config))
+    return Tracker(model, seq.cameras, optimiser, config=TrackerConfig(**config), init_searches=init_searches)
 
 
 def pf(particles: int = 16):
@@ -122,10 +122,11 @@ def _inside_window(tracker, r, location, window):
 
 
 def test_canonical_init_runs(brown, brown_observation, small_init):
-    tracker = reuse_observation(make_tracker(brown, pf(), init="canonical", seed=1), brown_observation)
+    tracker = reuse_observation(make_tracker(brown, pf(), init="canonical", seed=1,
+                                             init_searches=small_init.searches), brown_observation)
     (r,) = tracker.track(brown)
     check_result(r)
-    assert not r.lost and r.evaluations == small_init
+    assert not r.lost and r.evaluations == small_init.budget
     location = tracker.locate(SimpleNamespace(foreground=brown[0].masks))
     _inside_window(tracker, r, location, tracker.config.translation_window_mm)
 
@@ -134,7 +135,8 @@ def test_auto_init_runs_with_hpso_refinement(brown, brown_observation, small_ini
     """Two heading hypotheses, the best one kept, its flip added, one refinement, arm presets
     (``auto_descent_steps=0``: the HPSO passes only)."""
     tracker = make_tracker(brown, pf(), init="auto", auto_headings=2, auto_keep=1, auto_refinements=1,
-                           auto_descent_steps=0, seed=2)
+                           auto_descent_steps=0, seed=2, init_searches=small_init.searches)
+    n = small_init.budget
     reuse_observation(tracker, brown_observation)
     (r,) = tracker.track(brown)
     check_result(r)
@@ -142,8 +144,7 @@ def test_auto_init_runs_with_hpso_refinement(brown, brown_observation, small_ini
     # 2 headings x (straight legs + 3 leg presets) searches + their 8 final costs, the flip's
     # cost, 2 refinements (+2), the two best with each of the 4 arm presets (8 searches, +8),
     # every left arm with every right arm per candidate (5 x 5 x 2 costs), a last pass (+2)
-    assert r.evaluations == (8 * small_init + 8) + 1 + (2 * small_init + 2) + (8 * small_init + 8) \
-        + 50 + (2 * small_init + 2)
+    assert r.evaluations == (8 * n + 8) + 1 + (2 * n + 2) + (8 * n + 8) + 50 + (2 * n + 2)
     location = tracker.locate(SimpleNamespace(foreground=brown[0].masks))
     _inside_window(tracker, r, location, tracker.config.translation_window_mm)
 
@@ -152,14 +153,16 @@ def test_auto_init_runs_with_descent(brown, brown_observation, small_init):
     """The default path: the kept hypothesis and its flip descended, arm presets, and the two
     finalists and their flips descended again; every gradient step counts as an evaluation."""
     steps = 3
-    tracker = make_tracker(brown, pf(), init="auto", auto_headings=2, auto_keep=1, auto_descent_steps=steps, seed=2)
+    tracker = make_tracker(brown, pf(), init="auto", auto_headings=2, auto_keep=1, auto_descent_steps=steps, seed=2,
+                           init_searches=small_init.searches)
+    n = small_init.budget
     reuse_observation(tracker, brown_observation)
     (r,) = tracker.track(brown)
     check_result(r)
     # the sweep (8 searches + 8 costs), the flip's cost, 2 descents (steps + 1 smooth costs
     # each, + 2 exact), the arm presets (8 searches + 8), 5 x 5 x 2 mixed arms, 2 flips' costs,
     # the 4 with their clavicles at rest (+4), 8 descents (+ 8 exact)
-    assert r.evaluations == (8 * small_init + 8) + 1 + (2 * (steps + 1) + 2) + (8 * small_init + 8) \
+    assert r.evaluations == (8 * n + 8) + 1 + (2 * (steps + 1) + 2) + (8 * n + 8) \
         + 50 + 2 + 4 + (8 * (steps + 1) + 8)
     location = tracker.locate(SimpleNamespace(foreground=brown[0].masks))
     _inside_window(tracker, r, location, tracker.config.translation_window_mm)
@@ -253,7 +256,7 @@ def test_auto_init_faces_the_motion(brown, brown_observation, small_init):
     must return a hypothesis facing within 120 degrees of that motion."""
     def search(motion):
         tracker = make_tracker(brown, pf(), init="auto", auto_headings=2, auto_keep=2, auto_refinements=1,
-                               auto_descent_steps=2, seed=3)
+                               auto_descent_steps=2, seed=3, init_searches=small_init.searches)
         location = tracker.locate(brown_observation)
         bounds = tracker._window_bounds(tracker.start_pose(location)[3:6])
         pose, evaluations = tracker._auto(brown_observation, location, bounds, tracker.generator(0), motion=motion)

@@ -4,12 +4,16 @@
 ``canonical`` (the paper's plain start: one HPSO search from the canonical pose at the located
 person, over every heading) and ``auto`` (headings, leg and arm hypotheses, front/back flips,
 refined by gradient descent; :meth:`Initialiser._auto` describes the stages). ``given`` and
-``keypoints:FILE`` take a pose as it is. The searches are those :func:`~torchtrack.track.body_hpso`
-builds (the body's hierarchy) and :class:`~torchtrack.optim.Descent`.
+``keypoints:FILE`` take a pose as it is. The searches come from the tracker's
+:class:`InitSearches` (by default :func:`~torchtrack.track.body_hpso`, the body's hierarchy,
+and :class:`~torchtrack.optim.Descent`): ``Tracker(..., init_searches=InitSearches(hpso=...))``
+runs the same stages with another search.
 """
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+from typing import Callable
 
 import torch
 
@@ -23,7 +27,22 @@ from .costs import pose_spread_of as _spread
 from .locate import PersonLocation
 from .optimisers import body_hpso
 
-__all__ = ["Initialiser"]
+__all__ = ["InitSearches", "Initialiser"]
+
+
+@dataclass(frozen=True)
+class InitSearches:
+    """The searches of the first frame.
+
+    Attributes:
+        hpso: ``hpso(**overrides)`` -> the HPSO of every stage (overrides such as
+            ``inertia_c``, the sweep's iterations); default :func:`~torchtrack.track.body_hpso`.
+        descent: ``descent(steps=)`` -> the gradient refinement; default
+            :class:`~torchtrack.optim.Descent`.
+    """
+
+    hpso: Callable = body_hpso
+    descent: Callable = Descent
 
 
 class Initialiser:
@@ -106,7 +125,7 @@ class Initialiser:
             cost = CountingCost(self.cost(observation))
             spread = _spread(self.config.init_spread_angle_rad, self.config.spread_mm, start)
             spread[2] = self.config.init_heading_std_rad
-            pose, _ = body_hpso().run(cost, start, bounds, generator, spread=spread)
+            pose, _ = self.init_searches.hpso().run(cost, start, bounds, generator, spread=spread)
             return pose, cost.evaluations
         return self._auto(observation, location, bounds, generator,
                           motion=self.motion_direction(sequence, t, location))
@@ -149,7 +168,7 @@ class Initialiser:
         spread = _spread(cfg.init_spread_angle_rad, cfg.spread_mm, location.centre)
         spread[2] = math.pi / k
         spread[[16, 17, 18, 22, 23, 24]] = cfg.auto_arm_spread_rad
-        hpso = body_hpso()
+        hpso = self.init_searches.hpso()
 
         def ranked(poses, costs):   # costs, with the hypotheses facing against the motion last
             if motion is None:
@@ -175,7 +194,7 @@ class Initialiser:
         if steps:
             smooth = CountingCost(self.cost(observation, bidirectional_weight=cfg.auto_bidirectional_weight,
                                             lookup="bilinear"))
-            descent = Descent(steps=steps)
+            descent = self.init_searches.descent(steps=steps)
 
         def descend(poses, costs):   # gradient steps on the smooth cost; keep what got better (exact cost)
             found, _ = descent.run(smooth, poses, bounds)
@@ -184,7 +203,7 @@ class Initialiser:
         headings = torch.tensor([2 * math.pi * h / k - math.pi for h in range(k)], dtype=self.dtype, device=self.device)
         starts = self.start_pose(location, heading=headings)                  # [K, 31]
         starts = torch.cat([starts] + [with_legs(starts, leg, self.model.shape) for leg in cfg.auto_legs])
-        sweep = body_hpso(inertia_c=float(cfg.auto_sweep_iterations))
+        sweep = self.init_searches.hpso(inertia_c=float(cfg.auto_sweep_iterations))
         self._say(f"init: searching {starts.shape[0]} starting poses ({k} headings x {1 + len(cfg.auto_legs)} leg starts)")
         poses, costs = sweep.run_many(cost, bounds.clamp(starts), bounds, generator, spread=spread)
         self._trace("heading and leg sweep", costs, cost)

@@ -23,7 +23,8 @@ from torchtrack.optim.base import check_finite_start
 from torchtrack.observe.settings import ObserveSettings
 
 from .costs import CountingCost, MotionPrior, pose_spread_of as _spread
-from .init import Initialiser
+from .init import Initialiser, InitSearches
+from .observer import Observer
 from .locate import PersonLocation, locate_person
 from .recovery import Recovery, RecoverySettings
 
@@ -226,13 +227,16 @@ class Tracker(Initialiser):
             :meth:`~torchtrack.observe.ObservationStore.for_sequence`) that :meth:`track` reads a
             frame's observation from, and writes it to when absent; the background model is then
             fitted only if some frame has to be computed. None: every frame is observed afresh.
+        initial_pose: [31] the first frame's pose for ``init='given'`` / ``keypoints:``.
+        init_searches: the first frame's searches (:class:`~torchtrack.track.init.InitSearches`).
     """
 
     def __init__(self, model: BodyModel, cameras: Cameras, optimiser, *,
                  config: TrackerConfig = TrackerConfig(), likelihood: LikelihoodSettings = LikelihoodSettings(),
                  observe_config: ObserveSettings = ObserveSettings(), limits=None, motion_std=None,
-                 observations=None, initial_pose=None):
+                 observations=None, initial_pose=None, init_searches: InitSearches = InitSearches()):
         self.model = model
+        self.init_searches = init_searches
         #: [31] the first frame's pose for ``init='given'`` / ``keypoints:`` (None: the sequence's).
         self.initial_pose = initial_pose
         self.dtype, self.device = model.dtype, model.device
@@ -245,7 +249,6 @@ class Tracker(Initialiser):
         self.optimiser = optimiser
         self.config = config
         self.likelihood = likelihood
-        self.observe_config = observe_config
         lo, hi = default_limits(self.dtype, self.device) if limits is None else limits
         self.bounds = Bounds(torch.as_tensor(lo, dtype=self.dtype, device=self.device),
                              torch.as_tensor(hi, dtype=self.dtype, device=self.device))
@@ -259,9 +262,10 @@ class Tracker(Initialiser):
         self.motion_std = std
         #: [31] half-width of every later frame's search window around the previous pose.
         self.track_window = torch.minimum(std * float(config.track_window_std), cap)
-        self.background = None
-        self.observations = observations
-        self._unfitted = None        # the sequence whose plates observe() fits first (see track())
+        #: the observation stage (:class:`~torchtrack.track.observer.Observer`): background model
+        #: and observation store; its lazy background fit calls :meth:`fit_background`
+        self.observer = Observer(observe_config, self.device, self.dtype, observations,
+                                 fit=lambda sequence: self.fit_background(sequence))
         self._last_centre = None     # [3] pelvis of the last pose found, where the person is looked for
         self._verbose = False        # progress lines on stderr (track(progress=True))
         #: the first-frame search's stages: dicts of stage, best_cost, hypotheses, evaluations
@@ -281,75 +285,43 @@ class Tracker(Initialiser):
         :class:`~torchtrack.likelihood.PoseCost` keyword options)."""
         return PoseCost(self.model, self.cameras, observation, settings=self.likelihood, **overrides)
 
+    # ------------------------------------------------------------------ observation stage
+    @property
+    def background(self):
+        """The fitted background model (:attr:`Observer.background`)."""
+        return self.observer.background
+
+    @background.setter
+    def background(self, model) -> None:
+        self.observer.background = model
+
+    @property
+    def observe_config(self) -> ObserveSettings:
+        """The observation settings (:attr:`Observer.settings`)."""
+        return self.observer.settings
+
+    @observe_config.setter
+    def observe_config(self, settings: ObserveSettings) -> None:
+        self.observer.settings = settings
+
+    @property
+    def observations(self):
+        """The observation store, or its root folder, or None (:attr:`Observer.observations`)."""
+        return self.observer.observations
+
     def fit_background(self, sequence) -> None:
-        """The background model of a sequence without masks: learnt from its empty-scene plates, or
-        estimated from its own frames where it has none."""
-        from torchtrack.observe import BackgroundModel
-        self._unfitted = None
-        oc = self.observe_config
-        if sequence.has_masks:
-            self.background = None
-            return
-        if sequence.background is None:
-            import sys
-
-            from torchtrack.observe.plate import RecordingBackground
-            whole = sequence.whole()        # sampled over the whole recording, not only the frames tracked
-            n = RecordingBackground.sample_count(whole, oc.plate)
-            print(f"background: no empty-scene plates, estimating it from {n} frames of the recording",
-                  file=sys.stderr)
-            self.background = RecordingBackground.from_sequence(whole, oc.plate, device=self.device,
-                                                                dtype=self.dtype)
-            return
-        plates = sequence.background
-        n = len(plates) if oc.background_frames <= 0 else min(oc.background_frames, len(plates))
-        if oc.background_model == "median":
-            from dataclasses import replace
-
-            from torchtrack.observe.plate import RecordingBackground
-            settings = replace(oc.plate, morph_kernel=oc.morph_kernel, close_kernel=oc.close_kernel,
-                               fill_holes=oc.fill_holes, keep_largest=oc.keep_largest, shadows=oc.shadows)
-            self.background = RecordingBackground.from_plates(plates[:n], settings, device=self.device,
-                                                              dtype=self.dtype)
-            return
-        model = BackgroundModel.from_settings(oc)
-        model.fit(plates[t].images.to(device=self.device, dtype=self.dtype) for t in range(n))
-        self.background = model
+        """Fit the background model of ``sequence`` (:meth:`Observer.fit_background`)."""
+        self.observer.fit_background(sequence)
 
     def observe(self, frame):
-        from torchtrack.observe import observe
-        if frame.masks is None and self.background is None and self._unfitted is not None:
-            self.fit_background(self._unfitted)
-        if frame.masks is None and self.background is None:
-            raise ValueError("frame has no masks and no background model was fitted: the sequence "
-                             "needs masks or empty-scene plates (Tracker.fit_background)")
-        oc = self.observe_config
-        return observe(frame.to(device=self.device, dtype=self.dtype), self.background,
-                       edge_threshold=oc.edge_threshold, exact_edges=oc.exact_edges, edge_gate=oc.edge_gate)
+        """The observation of ``frame`` (:meth:`Observer.observe`)."""
+        return self.observer.observe(frame)
 
     def _store(self, sequence):
-        """The :class:`~torchtrack.observe.ObservationStore` of ``sequence`` (None: no store).
-        Until a background model is fitted, :meth:`observe` fits one from ``sequence``'s plates
-        when a frame first has to be computed."""
-        if self.background is None and self._unfitted is None:
-            self._unfitted = sequence
-        store = self.observations
-        if store is not None and not hasattr(store, "load"):
-            from torchtrack.observe import ObservationStore
-            store = ObservationStore.for_sequence(store, sequence, self.observe_config, self.dtype)
-        return store
+        return self.observer.store_for(sequence)
 
     def _observation(self, sequence, t: int, store):
-        """Frame ``t``'s observation: read from ``store``, or computed (and written to it)."""
-        if store is None:
-            return self.observe(sequence[t])
-        number = sequence.frame_numbers[t]
-        found = store.load(number, device=self.device, index=t)
-        if found is None:
-            t0 = time.perf_counter()
-            found = self.observe(sequence[t])
-            store.save(number, found, seconds=time.perf_counter() - t0)
-        return found
+        return self.observer.observation(sequence, t, store, compute=self.observe)
 
     def observation(self, sequence, t: int):
         """Frame ``t``'s observation of ``sequence``: read from :attr:`observations` where it is
@@ -419,6 +391,7 @@ class Tracker(Initialiser):
         evaluations = 0
         researches, suspect = 0, False
         state = previous_state
+        likelihood = None            # the frame's PoseCost, built once for the search and the result
         if lost:
             pose = previous_pose if previous_pose is not None else None
             state = None
@@ -435,7 +408,7 @@ class Tracker(Initialiser):
                 state = None
         else:
             centre = self.predicted(previous_pose, before_pose)
-            cost = self.cost(observation)
+            cost = likelihood = self.cost(observation)
             if self.config.motion_prior > 0:
                 cost = MotionPrior(cost, centre, self.motion_std, self.config.motion_prior)
             cost = CountingCost(cost)
@@ -453,7 +426,7 @@ class Tracker(Initialiser):
             return FrameResult(t, nan, torch.full((15, 3), math.nan, dtype=self.dtype, device=self.device),
                                math.nan, math.nan, math.nan, math.nan, time.perf_counter() - t0, 0, True,
                                observe_seconds=observe_seconds), None
-        terms = self.cost(observation).terms(pose[None])
+        terms = (likelihood if likelihood is not None else self.cost(observation)).terms(pose[None])
         joints = self.model(pose[None]).joints[0]
         result = FrameResult(t, pose.detach(), joints.detach(), float(terms.total[0]), float(terms.edge[0]),
                              float(terms.silhouette[0]), float(terms.overlap[0]),
