@@ -98,19 +98,25 @@ def test_run_folder(full_run, walk):
     assert np.array_equal(streamed, poses)
 
 
+def interrupt_at(monkeypatch, frame: int):
+    """Make Tracker.track_frame raise KeyboardInterrupt at ``frame``; returns the original."""
+    track_frame = Tracker.track_frame
+
+    def interrupted(self, frame_, previous_pose, previous_state, t, sequence=None, **kwargs):
+        if t == frame:
+            raise KeyboardInterrupt
+        return track_frame(self, frame_, previous_pose, previous_state, t, sequence, **kwargs)
+
+    monkeypatch.setattr(Tracker, "track_frame", interrupted)
+    return track_frame
+
+
 def test_resume_after_interruption_is_bitwise_identical(full_run, walk, tmp_path, monkeypatch):
     """Interrupt after 2 of 3 frames, resume: the same poses as the uninterrupted run."""
     full = full_run[1]
     out = tmp_path / "resumed"
     args = ["--data", str(walk), "--out", str(out), *TINY, "--set", "overlays=0"]
-    track_frame = Tracker.track_frame
-
-    def interrupted(self, frame, previous_pose, previous_state, t, sequence=None, **kwargs):
-        if t == 2:
-            raise KeyboardInterrupt
-        return track_frame(self, frame, previous_pose, previous_state, t, sequence, **kwargs)
-
-    monkeypatch.setattr(Tracker, "track_frame", interrupted)
+    track_frame = interrupt_at(monkeypatch, 2)
     err = io.StringIO()
     with contextlib.redirect_stderr(err):
         assert run_module.main(args) == 130                  # Ctrl-C: one line, no traceback
@@ -280,13 +286,7 @@ def test_predicted_search_resumes_bitwise_identical(full_run, walk, tmp_path, mo
     assert np.array_equal(poses[:2], plain[:2]) and not np.array_equal(poses[2], plain[2])
     out = tmp_path / "resumed"
     args = ["--data", str(walk), "--out", str(out), *TINY, *predict]
-    track_frame = Tracker.track_frame
-
-    def interrupted(self, frame, previous_pose, previous_state, t, sequence=None, **kwargs):
-        if t == 2:
-            raise KeyboardInterrupt
-        return track_frame(self, frame, previous_pose, previous_state, t, sequence, **kwargs)
-    monkeypatch.setattr(Tracker, "track_frame", interrupted)
+    track_frame = interrupt_at(monkeypatch, 2)
     with contextlib.redirect_stderr(io.StringIO()):
         assert run_module.main(args) == 130
     monkeypatch.setattr(Tracker, "track_frame", track_frame)
