@@ -11,6 +11,7 @@ import torch
 import yaml
 
 from torchtrack.config import to_dict
+from torchtrack.eval.metrics import joint_error
 
 from .specs import RunSpec
 
@@ -95,7 +96,7 @@ def _recovery(spec: RunSpec, device: torch.device) -> dict:
     if gt is not None:
         with torch.no_grad():
             j = model(thrown.pose[None]).joints[0].cpu().double()
-        thrown_error = float((j - gt[k]).norm(dim=-1).mean())
+        thrown_error = float(joint_error(j, gt[k].double())[0])
     rest = tracker.track(sequence, range(k + 1, len(sequence)), writer=Capture(),
                          start_state=(thrown.pose, shift_state(state, thrown.delta)))
     extra = {"algo": cfg.algo, "device": str(device), "wall_seconds": time.perf_counter() - t0, "data": cfg.data,

@@ -16,6 +16,7 @@ import torch
 from torchtrack.body import BodyModel, default_limits, default_std
 from torchtrack.body.dofs import NUM_DOFS, TRANSLATION_DOFS
 from torchtrack.cameras import Cameras
+from torchtrack.eval.metrics import joint_error
 from torchtrack.likelihood import LikelihoodSettings, PoseCost
 from torchtrack.optim import Bounds
 from torchtrack.optim.base import check_finite_start
@@ -490,7 +491,7 @@ class Tracker(Initialiser):
             result = replace(result, seconds=result.seconds + observe_seconds,
                              observe_seconds=result.observe_seconds + observe_seconds)
             if gt is not None and not math.isnan(result.cost):
-                err = float((result.joints.cpu().double() - gt[t]).norm(dim=-1).mean())
+                err = float(joint_error(result.joints.cpu().double(), gt[t].double())[0])
                 result = replace(result, error_mm=err)
                 errors.append(err)
             if not math.isnan(result.cost):
