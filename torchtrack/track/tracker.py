@@ -52,9 +52,9 @@ class TrackerConfig:
         init_heading_std_rad: heading std of ``canonical`` (whole circle: heading unknown).
         auto_headings: heading hypotheses of ``auto`` (evenly spaced).
         auto_arm_spread_rad: shoulder-angle std of ``auto`` (reaches an arm above the head).
-        auto_bidirectional_weight: weight of the two-way silhouette term during ``auto`` (3, as
-            in tracking: at weight 1 a wrong arm that leaves the hand uncovered cost less than
-            the right one on a rendered jog, 102 mm against 29 mm at 3).
+        auto_bidirectional_weight: weight of the two-way silhouette term during ``auto`` (3, as in
+            tracking: with a weaker term a wrong arm that leaves the hand uncovered can cost less than
+            the right one).
         auto_keep: heading hypotheses kept after the first search.
         auto_flip: also try each kept hypothesis's front/back kinematic flip.
         auto_arms: names of :data:`~torchtrack.body.pose.ARM_PRESETS` tried as arm starts for
