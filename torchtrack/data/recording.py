@@ -60,8 +60,8 @@ class RecordingConfig:
         masks: optional folder of per-view mask folders, used as given.
         fps: frame rate for image folders (videos give their own).
         shape: the subject's body: ``auto`` (from ``--init keypoints:FILE`` where given, else
-            the default adult scaled to ``height`` or to the visual hull's height on the first
-            frame), ``default`` (the default adult, scaled to ``height`` where given), or a
+            the default adult scaled to ``height`` or to the visual hull's tallest extent over
+            the first second, :func:`torchtrack.track.api.hull_stature`), ``default`` (the default adult, scaled to ``height`` where given), or a
             ``BodyShapeParameters.txt`` file.
         height: the subject's stature in metres (None: unknown).
     """

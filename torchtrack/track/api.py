@@ -102,13 +102,38 @@ def recording_shape(cfg: RunConfig, sequence, tracker=None):
     if rc.height is not None:
         return shape_from_height(rc.height * 1000.0), f"body shape: the default adult at {rc.height:.2f} m"
     if rc.shape == "auto" and tracker is not None:
-        location = tracker.locate(tracker.observation(sequence, 0))
-        if location.found:
-            stature = location.top - location.bottom + 50.0
+        stature, seen = hull_stature(tracker, sequence)
+        if stature is not None:
             shape = shape_from_height(stature)
-            return shape, (f"body shape: the default adult scaled to the visual hull's height on the first "
-                           f"frame ({stature / 1000:.2f} m; --height H or --shape FILE to set it)")
+            return shape, (f"body shape: the default adult scaled to the visual hull's height over the first "
+                           f"{seen} frames ({stature / 1000:.2f} m; --height H or --shape FILE to set it)")
     return BodyShape.default(), "body shape: the default adult (1.75 m)"
+
+
+#: Frames whose visual hull the stature is read from (spread over the first second).
+STATURE_FRAMES = 8
+
+
+def hull_stature(tracker, sequence, seconds: float = 1.0) -> tuple[float | None, int]:
+    """The subject's stature (mm) from the visual hull: its tallest extent over up to
+    :data:`STATURE_FRAMES` frames spread over the first ``seconds`` of ``sequence``, plus one
+    voxel (50 mm); and the number of frames it was found in (0: None).
+
+    One frame underestimates a moving person: mid-stride, with bent knees or a bowed head the
+    hull is lower than the standing body; the tallest of several frames is closer (raised arms
+    make it taller). The figures are in ``docs/results.md`` (the subject's body)."""
+    fps = float(getattr(sequence, "fps", 0) or 30.0)
+    span = max(1, min(len(sequence), int(round(seconds * fps))))
+    count = min(STATURE_FRAMES, span)
+    frames = sorted({int(round(i * (span - 1) / max(count - 1, 1))) for i in range(count)})
+    heights = []
+    for t in frames:
+        location = tracker.locate(tracker.observation(sequence, t))
+        if location.found:
+            heights.append(location.top - location.bottom)
+    if not heights:
+        return None, 0
+    return max(heights) + 50.0, len(heights)
 
 def make_optimiser_for(cfg: RunConfig, sequence, dtype):
     """The configured optimiser; filters get the sequence's std (or the default) as noise."""
