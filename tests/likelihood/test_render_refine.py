@@ -10,7 +10,8 @@ import torch
 
 from torchtrack.body import BodyModel, BodyShape, canonical_pose
 from torchtrack.cameras import load_cameras
-from torchtrack.render import downsample_mask, render_silhouettes
+from torchtrack.likelihood.render import render_silhouettes
+from torchtrack.likelihood.silhouette_metrics import downsample_mask
 
 TRANS = [3, 4, 5]
 ANGLES = [6, 9, 10, 16, 22]

@@ -3,7 +3,7 @@
 Each cone seen by a camera is its projected outline, the convex quad p0, p1, p2, p3 of
 :mod:`torchtrack.likelihood.trapezoids` (the framework's trapezoid). Per pixel centre x of the
 output grid and cone l the exact 2D signed distance s_l(x) to that quad (negative inside,
-:func:`~torchtrack.render.sdf.convex_polygon_sdf`) gives a coverage probability
+:func:`~torchtrack.likelihood.sdf.convex_polygon_sdf`) gives a coverage probability
 p_l = sigmoid(-s_l / tau); the cones are combined by the SoftRas / PyTorch3D rule
 ``1 - prod_l (1 - p_l)``, computed in log space, ``1 - exp(sum_l logsigmoid(s_l / tau))``
 (log(1 - sigmoid(-x)) = logsigmoid(x)). ``tau = 0`` gives the exact hard mask
@@ -13,7 +13,7 @@ Decisions where the design is silent:
 
 - Resolution: the output grid [H, W] covers the whole image; the centre of output pixel
   (c, r) sits at image coordinates ((c + 0.5) W_img / W - 0.5, (r + 0.5) H_img / H - 0.5),
-  the mapping of area pooling (:func:`~torchtrack.render.metrics.downsample_mask`) and of
+  the mapping of area pooling (:func:`~torchtrack.likelihood.silhouette_metrics.downsample_mask`) and of
   :meth:`Cameras.scaled`. Corners are mapped into output pixels first, so distances and
   ``tau`` are measured in *output* pixels.
 - Support: a cone is evaluated only on the pixels within ``support * tau`` output pixels of

@@ -2,7 +2,7 @@
 import pytest
 import torch
 
-from torchtrack.render import (bidirectional_silhouette_error, downsample_mask, overlap_measure,
+from torchtrack.likelihood.silhouette_metrics import (bidirectional_silhouette_error, downsample_mask, overlap_measure,
                                silhouette_iou, soft_silhouette_iou)
 
 

@@ -4,7 +4,7 @@ import math
 import pytest
 import torch
 
-from torchtrack.render.sdf import (convex_polygon_inside_grid, convex_polygon_sdf,
+from torchtrack.likelihood.sdf import (convex_polygon_inside_grid, convex_polygon_sdf,
                                    convex_polygon_sdf_grid, disc_sdf, polygon_signed_area)
 
 SQUARE = [[0.0, 0.0], [4.0, 0.0], [4.0, 4.0], [0.0, 4.0]]

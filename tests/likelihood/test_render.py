@@ -9,9 +9,10 @@ from PIL import Image, ImageDraw
 from torchtrack.body import BodyModel, BodyShape, canonical_pose
 from torchtrack.cameras import load_cameras
 from torchtrack.likelihood.trapezoids import cone_trapezoids
-from torchtrack.render import (SilhouetteRenderer, project_trapezoids, render_silhouettes,
-                               render_silhouettes_from_trapezoids, silhouette_iou)
-from torchtrack.render.sdf import convex_polygon_sdf
+from torchtrack.likelihood.render import (SilhouetteRenderer, project_trapezoids, render_silhouettes,
+                                          render_silhouettes_from_trapezoids)
+from torchtrack.likelihood.sdf import convex_polygon_sdf
+from torchtrack.likelihood.silhouette_metrics import silhouette_iou
 
 
 @pytest.fixture(scope="module")
