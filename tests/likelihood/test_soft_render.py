@@ -9,7 +9,7 @@ from PIL import Image, ImageDraw
 from torchtrack.body import BodyModel, BodyShape, canonical_pose
 from torchtrack.cameras import load_cameras
 from torchtrack.likelihood.trapezoids import cone_trapezoids
-from torchtrack.likelihood.render import (SilhouetteRenderer, project_trapezoids, render_silhouettes,
+from torchtrack.likelihood.render import (SilhouetteRenderer, visible_trapezoids, render_silhouettes,
                                           render_silhouettes_from_trapezoids)
 from torchtrack.likelihood.sdf import convex_polygon_sdf
 from torchtrack.likelihood.silhouette_metrics import silhouette_iou
@@ -134,7 +134,7 @@ def test_shapes_dtypes_devices(scene, dtype, device):
     out = renderer(poses.to(device, dtype))
     assert out.shape == (4, 4, 30, 40) and out.dtype == dtype and out.device == device
     assert (out >= 0).all() and (out <= 1).all() and (out.amax((-2, -1)) > 0.5).all()
-    traps, visible = project_trapezoids(model(poses.to(device, dtype)), cams)
+    traps, visible = visible_trapezoids(model(poses.to(device, dtype)), cams)
     assert traps.shape == (4, 4, 10, 4, 2) and visible.all()
 
 
@@ -144,7 +144,7 @@ def test_cones_behind_the_camera_are_dropped(scene):
     pose = poses[:1].clone()
     pose[0, 3:6] = eye - 300 * torch.nn.functional.normalize(cams.R[0, 2], dim=0)  # behind cam 0
     state = model(pose)
-    traps, visible = project_trapezoids(state, cams)
+    traps, visible = visible_trapezoids(state, cams)
     assert not visible[0, 0].any() and visible[0, 1:].all()
     out = render_silhouettes(state, cams, size=(60, 80), tau=1.0)
     assert out[0, 0].max() == 0 and out[0, 1:].max() > 0.5

@@ -43,7 +43,7 @@ from torchtrack.likelihood.trapezoids import trapezoid_corners_world
 
 from .sdf import _safe_sqrt, convex_polygon_inside_grid, convex_polygon_sdf_grid
 
-__all__ = ["SilhouetteRenderer", "project_trapezoids", "render_silhouettes",
+__all__ = ["SilhouetteRenderer", "visible_trapezoids", "render_silhouettes",
            "render_silhouettes_from_trapezoids"]
 
 #: Automatic chunking keeps one pass below about this many cone x pixel x edge values.
@@ -225,7 +225,7 @@ def render_silhouettes_from_trapezoids(trapezoids: Tensor, size: tuple[int, int]
 
 
 # ----------------------------------------------------------------------------- model level
-def project_trapezoids(state: BodyState, cameras: Cameras) -> tuple[Tensor, Tensor]:
+def visible_trapezoids(state: BodyState, cameras: Cameras) -> tuple[Tensor, Tensor]:
     """The cones' image trapezoids and which of them lie in front of each camera.
 
     Same corners as :func:`~torchtrack.likelihood.trapezoids.cone_trapezoids`, with the
@@ -283,7 +283,7 @@ def render_silhouettes(state: BodyState, cameras: Cameras, size: tuple[int, int]
             raise ValueError(f"{where}: the views have different image sizes "
                              f"{sizes.tolist()}; pass size=(H, W)")
         size = (int(sizes[0, 1]), int(sizes[0, 0]))
-    trapezoids, visible = project_trapezoids(state, cameras)
+    trapezoids, visible = visible_trapezoids(state, cameras)
     return render_silhouettes_from_trapezoids(trapezoids, size, tau, image_size=cameras.image_size,
                                               valid=visible, caps=caps, support=support,
                                               chunk=chunk, dilate=dilate)
