@@ -49,3 +49,19 @@ def test_small_blobs_are_below_min_pixels(brown):
     counts = masks.flatten(1).sum(1)
     loc = locate_person(masks, brown.cameras, min_pixels=int(counts.max()) + 1)
     assert not loc.found and loc.views == 0
+
+
+def test_the_first_search_for_a_chosen_person_reaches_past_a_metre(brown):
+    """``person_near`` 1.5 m from the person: the first frame still finds them (the search
+    looks 2.5 m around the point), and once tracked the search narrows to where they were."""
+    from torchtrack.body import BodyModel
+    from torchtrack.track import Tracker, TrackerConfig
+    pelvis = brown.initial_pose[3:6].double()
+    near = (float(pelvis[0]) + 1500.0, float(pelvis[1]), 1000.0)
+    tracker = Tracker(BodyModel(brown.body_shape), brown.cameras, None, config=TrackerConfig(person_near=near))
+    from types import SimpleNamespace
+    frame = SimpleNamespace(foreground=brown[0].masks)      # an observation's foreground
+    loc = tracker.locate(frame)
+    assert loc.found and float((loc.centre[:2] - pelvis[:2].to(loc.centre)).norm()) < 150.0
+    tracker._last_centre = pelvis.to(tracker.cameras.dtype) + torch.tensor([1500.0, 0.0, 0.0], dtype=tracker.cameras.dtype)
+    assert not tracker.locate(frame).found        # 1.5 m from where they were: not the same person

@@ -353,7 +353,10 @@ class Tracker(Initialiser):
             near, rank = self._last_centre, 0       # the person already tracked: the one nearest where they were
         if near is not None:
             near = torch.as_tensor(near, dtype=self.cameras.dtype, device=self.device)
-        extent = 1200.0 if near is None else (900.0 if rank == 0 else 2500.0)
+        # the first search for a chosen person (near the scene centre or a given point) looks
+        # 2.5 m around it, whoever is nearest; a person already tracked is looked for 0.9 m
+        # around where they were
+        extent = 1200.0 if near is None else (900.0 if self._last_centre is not None else 2500.0)
         return locate_person(observation.foreground, self.cameras, min_pixels=self.config.lost_min_pixels,
                              min_views=self.config.lost_min_views, misses=self.config.locate_misses,
                              near=near, half_extent_mm=extent, rank=rank)
