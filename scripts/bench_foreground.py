@@ -39,7 +39,7 @@ def _table(title: str, names, label: str, values) -> None:
     print(f"| {label} | " + " | ".join(values) + " |")
 
 
-def utrecht(frames: int, settings: PlateSettings) -> None:
+def utrecht(frames: int, settings: PlateSettings, every: int = 2) -> None:
     from torchtrack.data import load_sequence
     from torchtrack.track import ObserveConfig, Tracker
     from torchtrack.body import BodyModel, BodyShape
@@ -66,6 +66,30 @@ def utrecht(frames: int, settings: PlateSettings) -> None:
     _table(f"utrecht4: plate-free against plate-based foreground ({len(picks)} frames; plates fitted in "
            f"{t1 - t0:.1f} s, plate-free estimate in {t2 - t1:.1f} s)", seq.cameras.names, "IoU",
            [f"{float(v):.3f}" for v in iou])
+    still_share(seq, with_plates, plate_free, picks, every)
+
+
+def still_share(seq, with_plates, plate_free, picks, every: int) -> None:
+    """How much of the plate-based foreground ever differs from the video's own plate.
+
+    A pixel whose colour passes the plate-free test (``foreground_raw`` without the shadow test:
+    within the noise of the recording's plate) in every frame of the video looks the same in every frame, so no model
+    built from the frames alone (a median, a mode, a mixture, motion) can tell it from the
+    background: the share of the plate-based foreground that differs in at least one frame
+    bounds any such model's recall, and so its IoU against the plate-based foreground.
+    """
+    picked = torch.zeros(seq.num_views, 1, *seq.image_size, dtype=torch.bool)
+    for t in picks:
+        picked |= with_plates.foreground(seq[t].images) > 0.5
+    ever = torch.zeros_like(picked)
+    test = plate_free.with_settings(shadows=False)          # any change counts, darker ones too
+    for t in range(0, len(seq), every):
+        ever |= test.foreground_raw(seq[t].images).to(torch.bool)
+    share = (ever & picked).flatten(1).sum(1).float() / picked.flatten(1).sum(1).float().clamp_min(1)
+    _table(f"utrecht4: share of the plate-based foreground (union over the {len(picks)} frames) that "
+           f"differs from the video's own plate in at least one frame (every {every}th of {len(seq)}): "
+           f"the ceiling of any plate-free recall from the frames alone", seq.cameras.names, "ever differs",
+           [f"{float(v):.3f}" for v in share])
 
 
 def pose2sim(frames: int, scale: float, settings: PlateSettings) -> None:
