@@ -80,12 +80,16 @@ def test_run_folder(full_run, walk):
         for key in ("cost", "overlap", "seconds", "error_mm"):
             assert isinstance(f[key], float) and math.isfinite(f[key]), key
         assert not f["lost"]
-    assert [f["evaluations"] for f in frames] == [0, 50, 50]
+    # 50 particles a search, plus one evaluation for the failed-search check (tracker.recovery)
+    # and one for each re-search's result
+    assert [f["evaluations"] for f in frames] == [0] + [51 + 51 * f["researches"] for f in frames[1:]]
     assert summary["frames"] == 3 and summary["lost_frames"] == 0
+    assert summary["researched_frames"] == sum(f["researches"] > 0 for f in frames)
+    assert summary["suspect_frames"] == sum(f["suspect"] for f in frames)
     assert summary["mean_error_mm"] == pytest.approx(np.mean([f["error_mm"] for f in frames]))
     assert summary["mean_error_mm"] < 200.0         # a tracked walk, not a lost one
     assert summary["algo"] == "pf" and summary["device"] == "cpu"
-    assert summary["evaluations_per_frame"] == 50.0
+    assert summary["evaluations_per_frame"] == np.mean([f["evaluations"] for f in frames[1:]])
 
     overlays = sorted(p.name for p in (out / "overlays").glob("*.png"))
     assert overlays == ["frame_000000.png", "frame_000001.png", "frame_000002.png"]
@@ -131,7 +135,9 @@ def test_resume_after_interruption_is_bitwise_identical(full_run, walk, tmp_path
     assert np.array_equal(np.load(out / "joints.npy"), np.load(full / "joints.npy"))
     frames = json.loads((out / "metrics.json").read_text())["frames"]
     assert [f["index"] for f in frames] == [0, 1, 2]
-    assert [f["evaluations"] for f in frames] == [0, 50, 50]
+    full_frames = json.loads((full / "metrics.json").read_text())["frames"]
+    assert [f["evaluations"] for f in frames] == [f["evaluations"] for f in full_frames]
+    assert [f["researches"] for f in frames] == [f["researches"] for f in full_frames]
     assert len((out / "frames.jsonl").read_text().splitlines()) == 3
 
 
@@ -319,12 +325,14 @@ def test_prediction_is_the_damped_step_within_the_limits(walk):
 #: The two-way silhouette term is off because its inner loop takes the widest vector code the
 #: CPU has, with fused multiply-adds (torchtrack.likelihood.op), so its rounding, and through
 #: the search the whole track, can differ between CPUs with and without AVX-512. Without it the
-#: likelihood gives the same bits on either kernel set; on an AVX-512 Xeon the value measured
-#: 77.26222 mm with the default kernels and 77.26218 mm with TORCHTRACK_SIMD=scalar and
-#: ATEN_CPU_CAPABILITY=default (torch's non-vectorised kernels, which round the observation's
-#: float32 sums differently), the same with 1 or 2 threads: the 0.5 mm tolerance is CPU-
-#: independent with a wide margin while still catching any change to what the tracker does.
-PINNED_DEMO_ERROR_MM = 77.2622
+#: likelihood gives the same bits on either kernel set. Without the failed-search check
+#: (``tracker.recovery.enabled=false``) an AVX-512 Xeon measured 77.26222 mm with the default
+#: kernels and 77.26218 mm with TORCHTRACK_SIMD=scalar and ATEN_CPU_CAPABILITY=default (torch's
+#: non-vectorised kernels, which round the observation's float32 sums differently), the same
+#: with 1 or 2 threads; with it (the default) frame 2 is searched twice more and the value is
+#: 35.34623 mm. The 0.5 mm tolerance is CPU-independent with a wide margin while still catching
+#: any change to what the tracker does.
+PINNED_DEMO_ERROR_MM = 35.3462
 
 
 def test_demo_result_is_pinned(walk, tmp_path):
@@ -337,7 +345,10 @@ def test_demo_result_is_pinned(walk, tmp_path):
         assert run_module.main(argv) == 0
     summary = json.loads((out / "metrics.json").read_text())["summary"]
     assert summary["frames"] == 3 and summary["lost_frames"] == 0
-    assert summary["algo"] == "hpso" and summary["evaluations_per_frame"] == 7200.0
+    frames = json.loads((out / "metrics.json").read_text())["frames"]
+    # 7200 a search, + 1 for the failed-search check and for each re-search's result
+    assert [f["researches"] for f in frames] == [0, 0, 2]
+    assert summary["algo"] == "hpso" and summary["evaluations_per_frame"] == (7201 + 3 * 7201) / 2
     assert summary["mean_error_mm"] == pytest.approx(PINNED_DEMO_ERROR_MM, abs=0.5)
 
 

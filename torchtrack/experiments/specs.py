@@ -183,7 +183,8 @@ def plan_runs(pc: PaperConfig, sequences: dict[str, str], fps: dict[str, float],
     def track_cfg(seq, step, algo, setup, trial, name, frames=None):
         return merge(base, {"data": seq, "algo": algo, "optim": budget(setup, algo, pc.budget_scale, pc.hpso_passes),
                             "frames": frames or _frames(step, pc.frames), "out": str(runs_dir / name),
-                            "overlays": 0, "tracker": {"init": "given", "seed": trial}})
+                            "overlays": 0,
+                            "tracker": {"init": "given", "seed": trial, "recovery": {"enabled": False}}})
 
     for motion, seq in sequences.items():
         for step in pc.steps:

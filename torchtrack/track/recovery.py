@@ -26,7 +26,8 @@ class RecoverySettings:
     """When a frame's search counts as failed, and how it is searched again.
 
     Attributes:
-        enabled: check every tracked frame (off: the paper's tracker).
+        enabled: check every tracked frame (the default; off: the paper's tracker, as the
+            paper sweep runs it).
         cost_ratio: a frame fails where its best cost exceeds this times the median of the last
             ``history`` accepted frames' costs (transient jumps cost 1.4-1.6x their
             neighbours on a rendered CMU walk; a good frame varies by 5-10%).
@@ -40,7 +41,7 @@ class RecoverySettings:
             median (below ``cost_ratio``: the frame is then no longer suspect).
     """
 
-    enabled: bool = False
+    enabled: bool = True
     cost_ratio: float = 1.2
     history: int = 5
     max_joint_speed_mm_s: float = 8000.0

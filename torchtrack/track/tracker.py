@@ -441,6 +441,16 @@ class Tracker(Initialiser):
                                  result.cost, suspect or lost)
         return result, state
 
+    def _replay_recovery(self, sequence, written) -> None:
+        """Start the failed-search check afresh, with the frames a resumed run already wrote (on
+        the tracker's device and dtype, as the uninterrupted run saw them), so a resume decides
+        alike."""
+        self.recovery.reset()
+        like = self.bounds.lower                    # the tracker's device and dtype
+        for r in written:
+            self.recovery.accept(r.index, self._frame_seconds(sequence, r.index), r.pose.to(like),
+                                 r.joints.to(like), r.cost, r.suspect or r.lost)
+
     @staticmethod
     def _frame_seconds(sequence, t: int) -> float:
         """Frame ``t``'s time in the recording (s): its frame number over the rate (t where unknown)."""
@@ -481,6 +491,8 @@ class Tracker(Initialiser):
         if previous_pose is not None and writer is not None:
             done = [r.pose for r in writer.previous if not math.isnan(r.cost)]
             history = done[-2:-1] + history
+        if self.recovery is not None and (start_state is None or writer is not None):
+            self._replay_recovery(sequence, writer.previous if writer is not None and start_state is not None else [])
         results = []
         self._verbose = progress
         bar = tqdm(frames, desc="tracking", unit="frame", disable=not progress, leave=False)
