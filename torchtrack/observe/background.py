@@ -485,7 +485,7 @@ class BackgroundModel:
         return classify_foreground(self.state, images.to(self.state.means.dtype), self.params,
                                    components=self._components())
 
-    def foreground(self, images: torch.Tensor, native_ok: bool = True) -> torch.Tensor:
+    def foreground(self, images: torch.Tensor, native_ok: bool = True, floor=None) -> torch.Tensor:
         """The cleaned-up foreground (``native_ok``: see :func:`classify_foreground`).
 
         With shadow suppression and ``shadow_value`` > 0, pixels that only the shadow test
@@ -494,6 +494,10 @@ class BackgroundModel:
 
         Args:
             images: [V, C, H, W] float in [0, 1].
+            floor: a :class:`~torchtrack.observe.shadows.FloorShadows` of the rig: the shadow
+                test removes only the pixels that the views agree are shadows on the floor (the
+                others, such as skin in front of a similar floor, stay foreground). None: every
+                pixel the per-pixel test calls a shadow.
 
         Returns:
             [V, 1, H, W] in {0, shadow_value, 1}, in the images' dtype and device.
@@ -504,6 +508,8 @@ class BackgroundModel:
         _check_state(self.state, images)
         raw, raw_all = classify_foreground(self.state, images.to(self.state.means.dtype), self.params,
                                            with_shadows=True, components=self._components(), native_ok=native_ok)
+        if floor is not None and self.params.shadows:
+            raw = floor.keep(raw, raw_all)
         mask = clean_mask(raw, self.morph_kernel, self.min_blob_area, self.keep_largest,
                           close_kernel=self.close_kernel, holes=self.fill_holes).to(images.dtype)
         if self.params.shadows and self.shadow_value > 0:

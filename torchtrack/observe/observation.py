@@ -80,6 +80,7 @@ def observe(
     exact_edges: bool = True,
     update_background: bool = False,
     edge_gate: int = 0,
+    floor=None,
 ) -> Observation:
     """Edge and foreground maps of one frame.
 
@@ -97,6 +98,9 @@ def observe(
             foreground (multiplied by the foreground dilated by a square of side
             ``2 * edge_gate + 1``): in a cluttered room the edges of furniture and other people
             otherwise attract the model's outline. 0: the framework's ungated edge map.
+        floor: a :class:`~torchtrack.observe.shadows.FloorShadows` passed to the background
+            model's ``foreground`` (the multi-view floor-shadow check; None: the per-pixel
+            shadow test alone).
 
     Returns:
         An :class:`Observation` in the images' device and dtype.
@@ -111,7 +115,7 @@ def observe(
         foreground = frame.masks.to(device=images.device, dtype=images.dtype)
         source = "masks"
     elif background is not None:
-        foreground = background.foreground(images)
+        foreground = background.foreground(images) if floor is None else background.foreground(images, floor=floor)
         source = "background"
         if update_background:
             background.update(images)

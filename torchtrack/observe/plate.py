@@ -320,12 +320,17 @@ class RecordingBackground:
             fg = fg & ~shadow
         return fg
 
-    def foreground(self, images: torch.Tensor, native_ok: bool = True) -> torch.Tensor:
+    def foreground(self, images: torch.Tensor, native_ok: bool = True, floor=None) -> torch.Tensor:
         """[V, 1, H, W] foreground of ``images`` [V, C, H, W], cleaned up: 0 or 1, and
         ``active_value`` where the plate may hold a ghost (see :class:`PlateSettings`;
-        ``native_ok``: see :meth:`foreground_raw`)."""
+        ``native_ok``: see :meth:`foreground_raw`; ``floor``: a
+        :class:`~torchtrack.observe.shadows.FloorShadows`, so that only the pixels the views
+        agree are floor shadows are taken for shadows)."""
         s = self.settings
-        mask = self.foreground_raw(images, native_ok).to(images.dtype)
+        raw = self.foreground_raw(images, native_ok)
+        if floor is not None and s.shadows:
+            raw = floor.keep(raw.to(torch.bool), self.with_settings(shadows=False).foreground_raw(images, native_ok))
+        mask = raw.to(images.dtype)
         fg = clean_mask(mask, kernel_size=s.morph_kernel, close_kernel=s.close_kernel,
                         keep_largest=s.keep_largest if s.keep_largest > 0 else None, holes=s.fill_holes).to(images.dtype)
         if s.active_value > 0 and self.activity is not None:

@@ -35,6 +35,10 @@ class ObserveSettings:
         keep_largest: foreground blobs kept per view (one person; 0: all).
         shadows: shadow test on foreground pixels.
         shadow_value: foreground value of pixels only the shadow test removes (ambiguous).
+        shadow_floor: a pixel the shadow test removes stays foreground unless the other views
+            agree it is a shadow on the floor (:mod:`torchtrack.observe.shadows`; needs the
+            world z axis up). False: the per-pixel test alone.
+        floor_z_mm: height of the floor plane (world z, mm) for ``shadow_floor``.
         edge_gate: > 0: edges kept only this many pixels around the foreground (0: all edges).
         plate: background of a recording without plates.
     """
@@ -50,6 +54,8 @@ class ObserveSettings:
     keep_largest: int = 1
     shadows: bool = True
     shadow_value: float = 0.5
+    shadow_floor: bool = True
+    floor_z_mm: float = 0.0
     edge_gate: int = 0
     plate: PlateSettings = PlateSettings()
 

@@ -27,10 +27,16 @@ class Observer:
         fit: the callable that fits the background of a sequence when it is first needed
             (default :meth:`fit_background`; the tracker passes its own, so that it stays the
             one place that does).
+        cameras: the rig, for the floor-shadow check (``settings.shadow_floor``; None: no check).
     """
 
-    def __init__(self, settings: ObserveSettings, device, dtype, observations=None, fit=None):
+    def __init__(self, settings: ObserveSettings, device, dtype, observations=None, fit=None, cameras=None):
         self.settings = settings
+        #: the multi-view floor-shadow check passed to the background model (None: off)
+        self.floor = None
+        if settings.shadow_floor and cameras is not None:
+            from torchtrack.observe.shadows import FloorShadows
+            self.floor = FloorShadows(cameras, float(settings.floor_z_mm))
         self.device, self.dtype = device, dtype
         self.observations = observations
         #: the fitted background model (None: the frames' masks are used, or not fitted yet)
@@ -80,7 +86,8 @@ class Observer:
                              "needs masks or empty-scene plates (Tracker.fit_background)")
         oc = self.settings
         return observe(frame.to(device=self.device, dtype=self.dtype), self.background,
-                       edge_threshold=oc.edge_threshold, exact_edges=oc.exact_edges, edge_gate=oc.edge_gate)
+                       edge_threshold=oc.edge_threshold, exact_edges=oc.exact_edges, edge_gate=oc.edge_gate,
+                       floor=self.floor)
 
     def store_for(self, sequence):
         """The :class:`~torchtrack.observe.ObservationStore` of ``sequence`` (None: no store).

@@ -266,7 +266,7 @@ class Tracker(Initialiser):
         #: the observation stage (:class:`~torchtrack.track.observer.Observer`): background model
         #: and observation store; its lazy background fit calls :meth:`fit_background`
         self.observer = Observer(observe_config, self.device, self.dtype, observations,
-                                 fit=lambda sequence: self.fit_background(sequence))
+                                 fit=lambda sequence: self.fit_background(sequence), cameras=self.cameras)
         self._last_centre = None     # [3] pelvis of the last pose found, where the person is looked for
         self._verbose = False        # progress lines on stderr (track(progress=True))
         #: the first-frame search's stages: dicts of stage, best_cost, hypotheses, evaluations
