@@ -53,13 +53,16 @@ def floor_shadows(removed: Tensor, changed: Tensor, cameras, floor_z_mm: float =
     if cameras.num_views != V:
         raise ValueError(f"floor_shadows: {V} views of masks but {cameras.num_views} cameras")
     out = torch.zeros_like(removed)
-    counts = removed.flatten(1).sum(1)                              # [V]
-    M = int(counts.max()) if V else 0
-    if M == 0:
+    view_of, pixel = removed.flatten(1).nonzero(as_tuple=True)     # [P] each, by view
+    if pixel.numel() == 0:
         return out
-    # the removed pixels of every view, padded to M a view: [V, M] rows and columns
-    order = torch.argsort((~removed.flatten(1)).to(torch.uint8), dim=1, stable=True)[:, :M]
-    valid = torch.arange(M, device=removed.device)[None] < counts[:, None]          # [V, M]
+    counts = torch.bincount(view_of, minlength=V)                   # [V]
+    M = int(counts.max())
+    rank = torch.arange(pixel.numel(), device=pixel.device) - (torch.cumsum(counts, 0) - counts)[view_of]
+    # the removed pixels of every view, padded to M a view: [V, M] flat indices
+    order = torch.zeros(V, M, dtype=torch.long, device=pixel.device)
+    order[view_of, rank] = pixel
+    valid = torch.arange(M, device=pixel.device)[None] < counts[:, None]            # [V, M]
     rows, cols = order // W, order % W
     uv = torch.stack((cols, rows), dim=-1).to(cameras.dtype).to(cameras.device)     # [V, M, 2]
     origins, directions = cameras.rays(uv)                                          # [V, M, 3]
@@ -77,9 +80,8 @@ def floor_shadows(removed: Tensor, changed: Tensor, cameras, floor_z_mm: float =
     other = views[:, None, None] != views[None, :, None]                            # [U, V, 1]
     sees = seen.inside & other
     confirmed = on_floor & (sees.sum(0) >= 1) & (~sees | shows_changed).all(0)      # [V, M]
-    hit = confirmed & valid.to(confirmed.device)
-    out.view(V, -1).scatter_(1, order.to(out.device), hit.to(out.device))
-    return out & removed
+    out.view(V, -1)[view_of, pixel] = confirmed[view_of.to(confirmed.device), rank.to(confirmed.device)].to(out.device)
+    return out
 
 
 @dataclass(frozen=True)
