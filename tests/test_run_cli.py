@@ -325,14 +325,14 @@ def test_prediction_is_the_damped_step_within_the_limits(walk):
 #: The two-way silhouette term is off because its inner loop takes the widest vector code the
 #: CPU has, with fused multiply-adds (torchtrack.likelihood.op), so its rounding, and through
 #: the search the whole track, can differ between CPUs with and without AVX-512. Without it the
-#: likelihood gives the same bits on either kernel set. Without the failed-search check
-#: (``tracker.recovery.enabled=false``) an AVX-512 Xeon measured 77.26222 mm with the default
-#: kernels and 77.26218 mm with TORCHTRACK_SIMD=scalar and ATEN_CPU_CAPABILITY=default (torch's
-#: non-vectorised kernels, which round the observation's float32 sums differently), the same
-#: with 1 or 2 threads; with it (the default) frame 2 is searched twice more and the value is
-#: 35.34623 mm. The 0.5 mm tolerance is CPU-independent with a wide margin while still catching
-#: any change to what the tracker does.
-PINNED_DEMO_ERROR_MM = 35.3462
+#: likelihood gives the same bits on either kernel set. With the per-pixel shadow test alone
+#: and no failed-search check (``observe.shadow_floor=false tracker.recovery.enabled=false``) an
+#: AVX-512 Xeon measured 77.26222 mm with the default kernels and 77.26218 mm with
+#: TORCHTRACK_SIMD=scalar and ATEN_CPU_CAPABILITY=default (torch's non-vectorised kernels, which
+#: round the observation's float32 sums differently), the same with 1 or 2 threads; with the
+#: defaults, 33.38385 mm. The 0.5 mm tolerance is CPU-independent with a wide margin while still
+#: catching any change to what the tracker does.
+PINNED_DEMO_ERROR_MM = 33.3839
 
 
 def test_demo_result_is_pinned(walk, tmp_path):
@@ -346,9 +346,9 @@ def test_demo_result_is_pinned(walk, tmp_path):
     summary = json.loads((out / "metrics.json").read_text())["summary"]
     assert summary["frames"] == 3 and summary["lost_frames"] == 0
     frames = json.loads((out / "metrics.json").read_text())["frames"]
-    # 7200 a search, + 1 for the failed-search check and for each re-search's result
-    assert [f["researches"] for f in frames] == [0, 0, 2]
-    assert summary["algo"] == "hpso" and summary["evaluations_per_frame"] == (7201 + 3 * 7201) / 2
+    # 7200 a search, + 1 for the failed-search check (no frame is searched again here)
+    assert [f["researches"] for f in frames] == [0, 0, 0]
+    assert summary["algo"] == "hpso" and summary["evaluations_per_frame"] == 7201
     assert summary["mean_error_mm"] == pytest.approx(PINNED_DEMO_ERROR_MM, abs=0.5)
 
 

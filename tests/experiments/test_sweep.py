@@ -143,3 +143,13 @@ def test_median_background_model_from_the_plates(swept):
             inter, union = inter + (fg & truth).flatten(1).sum(1), union + (fg | truth).flatten(1).sum(1)
         iou[name] = inter / union
     assert bool((iou["median"] > 0.7).all()) and float(iou["median"].mean()) > float(iou["mixture"].mean()) - 0.05, iou
+
+
+def test_the_sweep_runs_the_paper_s_method_unless_told_otherwise(swept):
+    import dataclasses
+    pc, data, _ = swept
+    for spec in plan_runs(pc, data.sequences, data.fps, data.lengths):
+        assert spec.cfg.tracker.recovery.enabled is False         # no failed-search re-search
+        assert spec.cfg.observe.shadow_floor is False             # the per-pixel shadow test alone
+    told = dataclasses.replace(pc, settings=("observe.shadow_floor=true",))
+    assert all(s.cfg.observe.shadow_floor for s in plan_runs(told, data.sequences, data.fps, data.lengths))

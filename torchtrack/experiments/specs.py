@@ -157,6 +157,12 @@ def budget(setup: str, algo: str, scale: float = 1.0, hpso_passes: int = 1) -> d
     return b
 
 
+#: What the sweep changes from the tracker's defaults, before its own ``settings``: the paper's
+#: method, so the tables stay comparable with it: no failed-search re-search, and the framework's
+#: per-pixel shadow test without the multi-view floor check.
+PAPER_METHOD = ("tracker.recovery.enabled=false", "observe.shadow_floor=false")
+
+
 def rate_label(fps: float, step: int) -> int:
     """The rate in Hz of a sequence at ``fps`` taken every ``step`` frames (60, 2 -> 30)."""
     return int(round(fps / step))
@@ -176,15 +182,14 @@ def plan_runs(pc: PaperConfig, sequences: dict[str, str], fps: dict[str, float],
         fps: motion name -> that rate in Hz.
         lengths: motion name -> frames of the sequence.
     """
-    base = load_config((), pc.settings)
+    base = load_config((), PAPER_METHOD + tuple(pc.settings))
     runs_dir = Path(pc.out) / "runs"
     specs: list[RunSpec] = []
 
     def track_cfg(seq, step, algo, setup, trial, name, frames=None):
         return merge(base, {"data": seq, "algo": algo, "optim": budget(setup, algo, pc.budget_scale, pc.hpso_passes),
                             "frames": frames or _frames(step, pc.frames), "out": str(runs_dir / name),
-                            "overlays": 0,
-                            "tracker": {"init": "given", "seed": trial, "recovery": {"enabled": False}}})
+                            "overlays": 0, "tracker": {"init": "given", "seed": trial}})
 
     for motion, seq in sequences.items():
         for step in pc.steps:
@@ -209,7 +214,7 @@ def plan_runs(pc: PaperConfig, sequences: dict[str, str], fps: dict[str, float],
                                      perturb_frame=pc.frames // 2 - 1, perturb_limb=pc.recovery_limb,
                                      perturb_mm=pc.recovery_offset_mm, reference=ref))
     if pc.autoinit:
-        auto = load_config((), pc.settings + pc.autoinit_settings)
+        auto = load_config((), PAPER_METHOD + tuple(pc.settings) + tuple(pc.autoinit_settings))
         for motion, seq in sequences.items():
             hz = rate_label(fps[motion], 1)
             n = min(lengths[motion], pc.render_frames)
