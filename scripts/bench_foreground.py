@@ -8,7 +8,8 @@
   ``background.avi``), IoU per view over evenly spaced frames.
 - ``pose2sim_multi``: the share of the reference skeleton (``reference/man_0-100.trc``, its 21
   markers and 40 points along each bone, projected with ``Calib.qca.txt``) that lies on the
-  plate-free foreground, per view.
+  plate-free foreground, per view, with the per-pixel shadow test and with the multi-view
+  floor-shadow check (:mod:`torchtrack.observe.shadows`).
 
 Reads ``../shared/data`` in place; prints a Markdown table per data set.
 """
@@ -106,24 +107,28 @@ def pose2sim(frames: int, scale: float, settings: PlateSettings) -> None:
     seconds = time.perf_counter() - t0
     s = torch.linspace(0, 1, 40, dtype=torch.float64)[:, None]
     picks = RecordingBackground.sample_indices(len(seq), frames)
-    on = torch.zeros(seq.num_views)
+    from torchtrack.observe.shadows import FloorShadows
+    floor = FloorShadows(seq.cameras.to(dtype=torch.float32))
+    on = torch.zeros(2, seq.num_views)
     count = torch.zeros(seq.num_views)
     H, W = seq.image_size
     for t in picks:
         p = keypoints.positions[keypoints.frame_numbers.index(seq.frame_numbers[t])]
         pts = torch.cat([p] + [p[names.index(a)] * (1 - s) + p[names.index(b)] * s for a, b in BONES])
         proj = seq.cameras.project(pts[None])
-        fg = background.foreground(seq[t].images) > 0.5
-        for v in range(seq.num_views):
-            ok = proj.inside[v, 0]
-            u = proj.uv[v, 0, ok, 0].round().long().clamp(0, W - 1)
-            r = proj.uv[v, 0, ok, 1].round().long().clamp(0, H - 1)
-            on[v] += fg[v, 0, r, u].float().sum()
-            count[v] += float(ok.sum())
+        images = seq[t].images
+        for k, fg in enumerate((background.foreground(images) > 0.5, background.foreground(images, floor=floor) > 0.5)):
+            for v in range(seq.num_views):
+                ok = proj.inside[v, 0]
+                u = proj.uv[v, 0, ok, 0].round().long().clamp(0, W - 1)
+                r = proj.uv[v, 0, ok, 1].round().long().clamp(0, H - 1)
+                on[k, v] += fg[v, 0, r, u].float().sum()
+                count[v] += float(ok.sum()) if k == 0 else 0.0
     share = on / count.clamp_min(1)
-    _table(f"pose2sim_multi: share of the reference skeleton on the plate-free foreground ({len(picks)} "
-           f"frames, scale {scale}; plate estimated in {seconds:.1f} s)", seq.cameras.names, "on foreground",
-           [f"{float(v):.2f}" for v in share])
+    for k, label in enumerate(("on foreground (per-pixel shadow test)", "on foreground (with the floor check)")):
+        _table(f"pose2sim_multi: share of the reference skeleton on the plate-free foreground ({len(picks)} "
+               f"frames, scale {scale}; plate estimated in {seconds:.1f} s)", seq.cameras.names, label,
+               [f"{float(v):.2f}" for v in share[k]])
 
 
 def main() -> None:
