@@ -82,6 +82,16 @@ def test_joint_speed_beyond_human_limits_fails():
     assert not rec.failed(1.0, tracker.model(optimum[None]).joints[0], 2 / 30.0)
 
 
+def test_the_second_frame_is_checked_against_the_first():
+    tracker, _, _, optimum, _ = _setup()
+    rec = tracker.recovery
+    joints = tracker.model(optimum[None]).joints[0]
+    assert not rec.failed(5.0, joints, 0.0)                 # nothing to compare the first frame with
+    rec.accept(0, 0.0, optimum, joints, 1.0, False)
+    assert rec.failed(1.3, joints, 1 / 30.0)                # 1.3 x the first frame's cost
+    assert not rec.failed(1.1, joints, 1 / 30.0)
+
+
 def test_settings_are_checked():
     with pytest.raises(ValueError, match="cost_ratio"):
         RecoverySettings(cost_ratio=0.9)

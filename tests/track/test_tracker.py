@@ -280,8 +280,9 @@ def test_lost_frame_keeps_the_pose_and_tracking_continues(blank_middle):
     assert torch.equal(lost.pose, first.pose)                 # previous pose kept
     assert torch.equal(lost.joints, first.joints)
     check_result(after)
-    assert after.evaluations == opt.budget + 1                # searched again, from the kept pose (+1: the
-                                                              # failed-search check's evaluation)
+    # searched again from the kept pose: the budget, + 1 for the failed-search check, the same
+    # again for each re-search
+    assert after.evaluations == (opt.budget + 1) * (1 + after.researches)
     assert after.edge + after.silhouette < 1.0               # every other golden pose costs > 1
 
 

@@ -31,7 +31,8 @@ class RecoverySettings:
         cost_ratio: a frame fails where its best cost exceeds this times the median of the last
             ``history`` accepted frames' costs (transient jumps cost 1.4-1.6x their
             neighbours on a rendered CMU walk; a good frame varies by 5-10%).
-        history: accepted frames the median is taken over (at least 2 needed to check).
+        history: accepted frames the median is taken over (the check starts on the frame after
+            the first: the first frame's own cost is the second's reference).
         max_joint_speed_mm_s: a frame fails where a joint moved faster than this since the
             previous frame (8 m/s: beyond a walking or running person's wrists and feet; a
             boxer's punch peaks higher, so the cost ratio is the main test). 0: no speed test.
@@ -90,7 +91,7 @@ class Recovery:
 
     # ------------------------------------------------------------------ the test
     def _reference_cost(self) -> float | None:
-        if len(self.history) < 2:
+        if not self.history:
             return None
         costs = torch.tensor([h.cost for h in self.history[-int(self.settings.history):]])
         return float(costs.median())
