@@ -6,7 +6,7 @@ import math
 import pytest
 import torch
 
-from torchtrack.cameras import Cameras
+from torchtrack.experiments.synthetic import default_rig
 from torchtrack.observe import BackgroundModel, ObserveSettings
 from torchtrack.observe.morphology import dilate
 from torchtrack.observe.shadows import FloorShadows, floor_shadows
@@ -15,22 +15,8 @@ H, W = 120, 160
 
 
 def _rig(dtype=torch.float64, device="cpu"):
-    """Four cameras 3 m from the centre, 1.2 m high, looking at a point 0.9 m above the floor."""
-    Ks, Rs, ts = [], [], []
-    for k in range(4):
-        a = 2 * math.pi * k / 4 + 0.3
-        centre = torch.tensor([3000 * math.cos(a), 3000 * math.sin(a), 1200.0], dtype=torch.float64)
-        z = torch.tensor([0.0, 0.0, 900.0], dtype=torch.float64) - centre
-        z = z / z.norm()
-        x = torch.cross(z, torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64), dim=0)
-        x = x / x.norm()
-        R = torch.stack([x, torch.cross(z, x, dim=0), z])
-        Rs.append(R)
-        ts.append(-R @ centre)
-        Ks.append(torch.tensor([[150.0, 0, 80], [0, 150.0, 60], [0, 0, 1]], dtype=torch.float64))
-    cams = Cameras(torch.stack(Ks), torch.zeros(4, 5, dtype=torch.float64), torch.stack(Rs), torch.stack(ts),
-                   torch.tensor([[W, H]] * 4))
-    return cams.to(device=device, dtype=dtype)
+    """The benchmark's four corner cameras (with lens distortion), 160 x 120."""
+    return default_rig(4, (W, H), dtype=dtype, device=device)
 
 
 def _paint(cameras, points):

@@ -491,8 +491,9 @@ class Tracker(Initialiser):
         if previous_pose is not None and writer is not None:
             done = [r.pose for r in writer.previous if not math.isnan(r.cost)]
             history = done[-2:-1] + history
-        if self.recovery is not None and (start_state is None or writer is not None):
-            self._replay_recovery(sequence, writer.previous if writer is not None and start_state is not None else [])
+        resumed = start_state is not None and writer is not None
+        if self.recovery is not None and (start_state is None or resumed):   # else: a chunk of a longer run
+            self._replay_recovery(sequence, writer.previous if resumed else [])
         results = []
         self._verbose = progress
         bar = tqdm(frames, desc="tracking", unit="frame", disable=not progress, leave=False)
