@@ -117,6 +117,12 @@ def main() -> None:
                     facing.append(ok)
                     line += (f" cost_reference={float(cost(ref_pose[None])[0]):.4f} heading_error_rad={turn:.2f} "
                              f"facing_ok={ok}")
+                runs = [step for step in tracker.init_trace if "pose" in step]
+                if runs:      # auto_restarts > 1: each run's error and cost
+                    each = torch.tensor([step["pose"] for step in runs], dtype=torch.float32)
+                    run_err = (model(each).joints - ref_joints).norm(dim=-1).mean(-1)
+                    line += " runs=" + ",".join(f"{float(e):.1f}@{step['best_cost']:.4f}"
+                                                for e, step in zip(run_err, runs))
                 print(line, flush=True)
                 errors.append(err)
                 seconds.append(dt)

@@ -176,6 +176,33 @@ def test_auto_init_runs_with_descent(brown, brown_observation, small_init):
     assert trace[-1]["best_cost"] <= trace[0]["best_cost"] + 1e-6
 
 
+def test_auto_init_restarts_keep_the_cheapest_run(brown, brown_observation, small_init):
+    """``auto_restarts=2``: the stages run twice (the second with its headings turned by half
+    their spacing), twice the evaluations of one run, and the pose returned is the cheaper
+    run's, as the trace records each run's pose and cost."""
+    def run(restarts):
+        tracker = make_tracker(brown, pf(), init="auto", auto_headings=2, auto_keep=1, auto_descent_steps=2, seed=5,
+                               auto_restarts=restarts, init_searches=small_init.searches)
+        reuse_observation(tracker, brown_observation)
+        (r,) = tracker.track(brown)
+        return tracker, r
+
+    one, r1 = run(1)
+    two, r2 = run(2)
+    runs = [row for row in two.init_trace if "pose" in row]
+    assert [row["stage"] for row in runs] == ["search 1 of 2", "search 2 of 2"]
+    assert not any("pose" in row for row in one.init_trace)
+    assert r2.evaluations == 2 * r1.evaluations
+    # the first run is the single run (same draws); the result is the cheaper of the two
+    assert torch.allclose(torch.tensor(runs[0]["pose"]), r1.pose.float(), atol=1e-5)
+    cheapest = min(runs, key=lambda row: row["best_cost"])
+    assert torch.allclose(r2.pose.float(), torch.tensor(cheapest["pose"]), atol=1e-5)
+    headings = [row["pose"][2] for row in runs]
+    assert headings[0] != headings[1]
+    with pytest.raises(ValueError, match="auto_restarts"):
+        TrackerConfig(auto_restarts=0)
+
+
 def test_search_progress_figure(tmp_path):
     import json
 

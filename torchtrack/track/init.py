@@ -127,8 +127,11 @@ class Initialiser:
             spread[2] = self.config.init_heading_std_rad
             pose, _ = self.init_searches.hpso().run(cost, start, bounds, generator, spread=spread)
             return pose, cost.evaluations
-        return self._auto(observation, location, bounds, generator,
-                          motion=self.motion_direction(sequence, t, location))
+        motion = self.motion_direction(sequence, t, location)
+        if motion is not None:
+            self._say(f"init: the person moves towards ({float(motion[0]):+.2f}, {float(motion[1]):+.2f}) "
+                      f"(world x, y); only poses facing within 120 degrees of it are kept")
+        return self._auto(observation, location, bounds, generator, motion=motion)
 
     def _auto(self, observation, location, bounds, generator, motion=None):
         """Self-initialisation: headings, front/back flips, arm hypotheses, refinement.
@@ -159,11 +162,35 @@ class Initialiser:
         hypotheses facing within 120 degrees of it, when there are any, and the flips facing
         against it are not refined.
         """
+        cfg = self.config
+        cost = CountingCost(self.cost(observation, bidirectional_weight=cfg.auto_bidirectional_weight))
+        smooth = None
+        if int(cfg.auto_descent_steps):
+            smooth = CountingCost(self.cost(observation, bidirectional_weight=cfg.auto_bidirectional_weight,
+                                            lookup="bilinear"))
+        restarts = max(int(cfg.auto_restarts), 1)
+        best_pose, best_cost = None, math.inf
+        for r in range(restarts):
+            if restarts > 1:
+                self._say(f"init: search {r + 1} of {restarts}")
+            pose, pose_cost = self._auto_search(cost, smooth, location, bounds, generator, motion,
+                                                heading_offset=r / restarts)
+            if restarts > 1:   # each run's result, so that what a restart gained can be read off
+                self.init_trace.append({"stage": f"search {r + 1} of {restarts}", "best_cost": pose_cost,
+                                        "hypotheses": 1, "evaluations": int(cost.evaluations),
+                                        "pose": [float(v) for v in pose]})
+            if pose_cost < best_cost:
+                best_pose, best_cost = pose, pose_cost
+        return best_pose, cost.evaluations + (smooth.evaluations if smooth is not None else 0)
+
+    def _auto_search(self, cost, smooth, location, bounds, generator, motion, heading_offset: float = 0.0):
+        """One run of :meth:`_auto`'s stages: ``(pose [31], its cost)``. ``cost`` is the exact
+        likelihood, ``smooth`` its bilinear form for descent (None: no descent);
+        ``heading_offset``: the headings are turned by this share of their spacing."""
         from torchtrack.body.fit import flip_facing
         from torchtrack.body.pose import ARM_DOFS, CLAVICLE_DOFS, with_arms, with_legs
 
         cfg = self.config
-        cost = CountingCost(self.cost(observation, bidirectional_weight=cfg.auto_bidirectional_weight))
         k = max(int(cfg.auto_headings), 1)
         spread = _spread(cfg.init_spread_angle_rad, cfg.spread_mm, location.centre)
         spread[2] = math.pi / k
@@ -190,17 +217,14 @@ class Initialiser:
             return poses[keep], costs[keep]
 
         steps = int(cfg.auto_descent_steps)
-        smooth = descent = None
-        if steps:
-            smooth = CountingCost(self.cost(observation, bidirectional_weight=cfg.auto_bidirectional_weight,
-                                            lookup="bilinear"))
-            descent = self.init_searches.descent(steps=steps)
+        descent = self.init_searches.descent(steps=steps) if steps else None
 
         def descend(poses, costs):   # gradient steps on the smooth cost; keep what got better (exact cost)
             found, _ = descent.run(smooth, poses, bounds)
             return keep_better(poses, costs, found, cost(found))
 
-        headings = torch.tensor([2 * math.pi * h / k - math.pi for h in range(k)], dtype=self.dtype, device=self.device)
+        headings = torch.tensor([2 * math.pi * (h + heading_offset) / k - math.pi for h in range(k)],
+                                dtype=self.dtype, device=self.device)
         starts = self.start_pose(location, heading=headings)                  # [K, 31]
         starts = torch.cat([starts] + [with_legs(starts, leg, self.model.shape) for leg in cfg.auto_legs])
         sweep = self.init_searches.hpso(inertia_c=float(cfg.auto_sweep_iterations))
@@ -247,6 +271,7 @@ class Initialiser:
             rest[:, clavicles] = canonical_pose(dtype=poses.dtype, device=poses.device)[clavicles]
             rest = bounds.clamp(rest)
             poses, costs = descend(torch.cat([poses, rest]), torch.cat([costs, cost(rest)]))
-        best = int(ranked(poses, costs).argmin())
+        order = ranked(poses, costs)
+        best = int(order.argmin())
         self._trace("finalists refined", costs, cost)
-        return poses[best], cost.evaluations + (smooth.evaluations if smooth is not None else 0)
+        return poses[best], float(order[best])

@@ -71,6 +71,9 @@ class TrackerConfig:
             passes, and that polish the two finalists and their front/back flips before the
             winner is chosen; 0: HPSO passes only. HPSO passes stop short of the bottom of a basin,
             and front and back differ in cost only there.
+        auto_restarts: independent runs of the whole ``auto`` search, each with its headings turned
+            by a further share of their spacing (2: the second run's headings lie halfway between
+            the first's) and its own random draws; the cheapest result wins.
         auto_motion_seconds, auto_motion_speed: the direction-of-motion cue of ``auto``. The
             cone model's silhouettes barely tell front from back, but a person who covers ground
             walks forward: where the sequence has a frame ``auto_motion_seconds`` later (or at
@@ -131,6 +134,7 @@ class TrackerConfig:
     auto_sweep_iterations: int = 30
     auto_refinements: int = 2
     auto_descent_steps: int = 200
+    auto_restarts: int = 1
     auto_motion_seconds: float = 0.25
     auto_motion_speed: float = 1000.0
     translation_window_mm: float = 500.0
@@ -163,6 +167,8 @@ class TrackerConfig:
                              f"{self.auto_motion_seconds}, {self.auto_motion_speed}")
         if int(self.auto_descent_steps) < 0:
             raise ValueError(f"auto_descent_steps: expected >= 0, got {self.auto_descent_steps}")
+        if int(self.auto_restarts) < 1:
+            raise ValueError(f"auto_restarts: expected >= 1, got {self.auto_restarts}")
         if int(self.auto_sweep_iterations) < 1:
             raise ValueError(f"auto_sweep_iterations: expected >= 1, got {self.auto_sweep_iterations}")
         for name, chosen, known in (("auto_arms", self.auto_arms, ARM_PRESETS), ("auto_legs", self.auto_legs, LEG_PRESETS)):
