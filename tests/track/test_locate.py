@@ -65,3 +65,8 @@ def test_the_first_search_for_a_chosen_person_reaches_past_a_metre(brown):
     assert loc.found and float((loc.centre[:2] - pelvis[:2].to(loc.centre)).norm()) < 150.0
     tracker._last_centre = pelvis.to(tracker.cameras.dtype) + torch.tensor([1500.0, 0.0, 0.0], dtype=tracker.cameras.dtype)
     assert not tracker.locate(frame).found        # 1.5 m from where they were: not the same person
+    # the same 0.9 m search around a point given for one call (the motion cue's later frame)
+    tracker._last_centre = None
+    away = pelvis.to(tracker.cameras.dtype) + torch.tensor([1500.0, 0.0, 0.0], dtype=tracker.cameras.dtype)
+    assert not tracker.locate(frame, near_person=away).found
+    assert tracker.locate(frame, near_person=pelvis.to(tracker.cameras.dtype)).found

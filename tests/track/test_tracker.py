@@ -135,7 +135,7 @@ def test_auto_init_runs_with_hpso_refinement(brown, brown_observation, small_ini
     """Two heading hypotheses, the best one kept, its flip added, one refinement, arm presets
     (``auto_descent_steps=0``: the HPSO passes only)."""
     tracker = make_tracker(brown, pf(), init="auto", auto_headings=2, auto_keep=1, auto_refinements=1,
-                           auto_descent_steps=0, seed=2, init_searches=small_init.searches)
+                           auto_descent_steps=0, auto_restarts=1, seed=2, init_searches=small_init.searches)
     n = small_init.budget
     reuse_observation(tracker, brown_observation)
     (r,) = tracker.track(brown)
@@ -154,7 +154,7 @@ def test_auto_init_runs_with_descent(brown, brown_observation, small_init):
     finalists and their flips descended again; every gradient step counts as an evaluation."""
     steps = 3
     tracker = make_tracker(brown, pf(), init="auto", auto_headings=2, auto_keep=1, auto_descent_steps=steps, seed=2,
-                           init_searches=small_init.searches)
+                           auto_restarts=1, init_searches=small_init.searches)
     n = small_init.budget
     reuse_observation(tracker, brown_observation)
     (r,) = tracker.track(brown)
@@ -256,24 +256,32 @@ class _Walk:
         return (t + ahead, ahead / self.fps) if ahead >= 1 else None
 
 
-def _motion(tracker, centres, t=0, **fps):
+def _motion(tracker, centres, t=0, asked=None, **fps):
     walk = _Walk([torch.tensor(c, dtype=torch.float32) for c in centres], **fps)
     tracker.observe = lambda frame: frame
-    tracker.locate = lambda i: PersonLocation(True, walk.centres[i], 0.0, 1700.0, 100, 4)
+
+    def locate(i, near_person=None):
+        if asked is not None:
+            asked.append(near_person)
+        return PersonLocation(True, walk.centres[i], 0.0, 1700.0, 100, 4)
+    tracker.locate = locate
     return tracker.motion_direction(walk, t, tracker.locate(t))
 
 
 def test_motion_direction(brown):
     tracker = make_tracker(brown, pf())
-    here, far = [0.0, 0.0, 900.0], [-180.0, 240.0, 900.0]      # 300 mm in 0.25 s: 1.2 m/s
-    torch.testing.assert_close(_motion(tracker, [here] * 15 + [far]), torch.tensor([-0.6, 0.8]))
-    slow = [-90.0, 120.0, 900.0]                                # 0.6 m/s: no cue
-    assert _motion(tracker, [here] * 15 + [slow]) is None
+    here, far = [0.0, 0.0, 900.0], [-180.0, 240.0, 900.0]      # 300 mm in 0.5 s: 0.6 m/s
+    asked = []
+    torch.testing.assert_close(_motion(tracker, [here] * 30 + [far], asked=asked), torch.tensor([-0.6, 0.8]))
+    # the later frame's person is looked for near the first frame's, not wherever another is
+    assert asked[0] is None and torch.equal(asked[1], torch.tensor(here))
+    slow = [-120.0, 160.0, 900.0]                               # 0.4 m/s: no cue
+    assert _motion(tracker, [here] * 30 + [slow]) is None
     assert _motion(tracker, [here] * 3 + [far]) is None        # 3 frames: under 0.1 s ahead
-    torch.testing.assert_close(_motion(tracker, [here] * 7 + [far] * 9, fps=30.0), torch.tensor([-0.6, 0.8]))
-    assert _motion(tracker, [here] * 15 + [far], t=15) is None  # the last frame: nothing ahead
+    torch.testing.assert_close(_motion(tracker, [here] * 15 + [far] * 9, fps=30.0), torch.tensor([-0.6, 0.8]))
+    assert _motion(tracker, [here] * 30 + [far], t=30) is None  # the last frame: nothing ahead
     off = make_tracker(brown, pf(), auto_motion_seconds=0.0)
-    assert _motion(off, [here] * 15 + [far]) is None
+    assert _motion(off, [here] * 30 + [far]) is None
     with pytest.raises(ValueError, match="auto_motion_seconds"):
         TrackerConfig(auto_motion_speed=-1.0)
 

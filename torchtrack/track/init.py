@@ -81,7 +81,8 @@ class Initialiser:
         """[2] unit horizontal direction the person moves in after frame ``t`` (located at
         ``location``), or None: no later frame in the recording (:meth:`Sequence.frame_after`:
         it looks past a ``--frames`` slice), less than 0.1 s ahead, the person not found there,
-        or too slow (see ``TrackerConfig.auto_motion_seconds`` / ``auto_motion_speed``)."""
+        or too slow (see ``TrackerConfig.auto_motion_seconds`` / ``auto_motion_speed``). The
+        later frame's person is the one nearest ``location`` (within 0.9 m), as in tracking."""
         cfg = self.config
         if sequence is None or cfg.auto_motion_seconds <= 0 or not location.found:
             return None
@@ -89,7 +90,7 @@ class Initialiser:
         if ahead is None or ahead[1] < 0.1:
             return None
         frame, seconds = ahead
-        later = self.locate(self.observe(frame))
+        later = self.locate(self.observe(frame), near_person=location.centre)   # the same person, not another
         if not later.found:
             return None
         move = (later.centre - location.centre)[:2].to(self.dtype)

@@ -79,9 +79,11 @@ class TrackerConfig:
             walks forward: where the sequence has a frame ``auto_motion_seconds`` later (or at
             least 0.1 s later), and the located centre moved horizontally at
             ``auto_motion_speed`` mm/s or more by then, hypotheses facing more than 120 degrees
-            away from that motion are dropped (when any other is left). 1000 mm/s: over the
-            DeepMimic motions at 60 Hz only backflips and cartwheels move that fast against their
-            facing (spins, kicks and dances stay below it). 0 seconds: no cue.
+            away from that motion are dropped (when any other is left). 0.5 s and 500 mm/s: on
+            the 15 motions of the wider benchmark the pelvis covers 500 mm/s or more over half a
+            second in 71 % of the frames, never against the facing (over a quarter second at 500
+            mm/s a dance steps backwards twice); a slow walk (0.7-0.8 m/s) is caught, and over
+            half a second the located centre's jitter counts half as much. 0 seconds: no cue.
         translation_window_mm: half-width of the translation bounds around the located centre
             on the first frame.
         track_window_std: on every later frame each DOF is searched within the previous
@@ -134,9 +136,9 @@ class TrackerConfig:
     auto_sweep_iterations: int = 30
     auto_refinements: int = 2
     auto_descent_steps: int = 200
-    auto_restarts: int = 1
-    auto_motion_seconds: float = 0.25
-    auto_motion_speed: float = 1000.0
+    auto_restarts: int = 2
+    auto_motion_seconds: float = 0.5
+    auto_motion_speed: float = 500.0
     translation_window_mm: float = 500.0
     track_window_std: float = 6.0
     track_window_mm: float = 300.0
@@ -353,16 +355,20 @@ class Tracker(Initialiser):
             import sys
             print(line, file=sys.stderr, flush=True)
 
-    def locate(self, observation) -> PersonLocation:
+    def locate(self, observation, near_person=None) -> PersonLocation:
+        """The person's :class:`PersonLocation` in ``observation``: the chosen person (``person_near``,
+        ``person``) on the first frame, then the one nearest where the tracked person was; with
+        ``near_person`` ([3] world mm), the one nearest that point, as for a person tracked there."""
         near, rank = self.config.person_near, int(self.config.person)
-        if self._last_centre is not None:
-            near, rank = self._last_centre, 0       # the person already tracked: the one nearest where they were
+        last = self._last_centre if near_person is None else near_person
+        if last is not None:
+            near, rank = last, 0       # the person already tracked: the one nearest where they were
         if near is not None:
             near = torch.as_tensor(near, dtype=self.cameras.dtype, device=self.device)
         # the first search for a chosen person (near the scene centre or a given point) looks
         # 2.5 m around it, whoever is nearest; a person already tracked is looked for 0.9 m
         # around where they were
-        extent = 1200.0 if near is None else (900.0 if self._last_centre is not None else 2500.0)
+        extent = 1200.0 if near is None else (900.0 if last is not None else 2500.0)
         return locate_person(observation.foreground, self.cameras, min_pixels=self.config.lost_min_pixels,
                              min_views=self.config.lost_min_views, misses=self.config.locate_misses,
                              near=near, half_extent_mm=extent, rank=rank)
