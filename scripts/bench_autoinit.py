@@ -12,7 +12,12 @@ framework's reference pose for frame 0). Prints ``name=value`` lines per seed an
 
 ``facing_ok`` is whether the found heading is within 90 degrees of the reference pose's (only
 where the reference is a pose). The cost of the reference pose under the same likelihood is
-printed beside the found one: a found cost above it means the search, not the likelihood, failed.
+printed beside the found one, and so is the cost at the bottom of the reference's basin
+(``cost_reference_basin``: the reference pose descended by the same gradient refinement as the
+search's last stage; the oracle poses of the synthetic benchmark are fitted to the mocap joints,
+not to the images, so they sit on the slope of their basin). ``fault`` names who is to blame for
+a start more than 60 mm off: the search where the found cost is above the basin's, else the
+likelihood (it prefers a wrong pose to the reference's best neighbour).
 With several sequences or start frames it also prints (and with ``--out`` writes) a Markdown
 table: per sequence, the runs within 60 mm of the truth, the median error and time, and the
 success rate over all of them.
@@ -47,6 +52,21 @@ def _reference(data: Path, seq, model, frame: int):
     if ref_pose is not None:
         return ref_pose, model(ref_pose[None]).joints[0]
     raise SystemExit(f"{data}: the sequence has neither ground truth nor an initial pose to compare with")
+
+
+def _basin_cost(tracker, frame, ref_pose, cfg) -> float:
+    """Exact cost of ``ref_pose`` [31] descended on ``frame``'s smooth likelihood (the auto
+    search's weights and refinement, within a tracked frame's window around it)."""
+    from torchtrack.optim import Descent
+
+    observation = tracker.observe(frame)
+    weight = cfg.auto_bidirectional_weight
+    exact = tracker.cost(observation, bidirectional_weight=weight)
+    smooth = tracker.cost(observation, bidirectional_weight=weight, lookup="bilinear")
+    bounds = tracker.tracking_bounds(ref_pose.to(tracker.bounds.lower))   # a later frame's window around it
+    start = bounds.clamp(ref_pose[None].to(bounds.lower))
+    found, _ = Descent(steps=max(int(cfg.auto_descent_steps), 1)).run(smooth, start, bounds)
+    return float(torch.minimum(exact(found), exact(start)).min())
 
 
 def _seeds(text: str) -> range:
@@ -115,8 +135,11 @@ def main() -> None:
                     turn = (float(result.pose[2]) - float(ref_pose[2]) + math.pi) % (2 * math.pi) - math.pi
                     ok = abs(turn) < math.pi / 2
                     facing.append(ok)
-                    line += (f" cost_reference={float(cost(ref_pose[None])[0]):.4f} heading_error_rad={turn:.2f} "
-                             f"facing_ok={ok}")
+                    found_cost, basin = float(cost(result.pose[None])[0]), _basin_cost(tracker, seq[frame], ref_pose, cfg)
+                    line += (f" cost_reference={float(cost(ref_pose[None])[0]):.4f} cost_reference_basin={basin:.4f}"
+                             f" heading_error_rad={turn:.2f} facing_ok={ok}")
+                    if err > 60:
+                        line += " fault=" + ("search" if found_cost > basin else "likelihood")
                 runs = [step for step in tracker.init_trace if "pose" in step]
                 if runs:      # auto_restarts > 1: each run's error and cost
                     each = torch.tensor([step["pose"] for step in runs], dtype=torch.float32)
