@@ -211,6 +211,13 @@ def test_search_progress_figure(tmp_path):
              {"stage": "b", "best_cost": 0.9, "hypotheses": 2, "evaluations": 400}]
     path = save_search_progress(trace, tmp_path)
     assert path.stat().st_size > 1000 and json.loads((tmp_path / "init.json").read_text()) == trace
+    # with restarts: each run's stages, closed by its result (a row with its pose)
+    runs = [trace[0], trace[1], {"stage": "search 1 of 2", "best_cost": 0.9, "hypotheses": 1, "evaluations": 400,
+                                 "pose": [0.0] * 31},
+            {"stage": "a", "best_cost": 1.1, "hypotheses": 8, "evaluations": 500},
+            {"stage": "search 2 of 2", "best_cost": 0.8, "hypotheses": 1, "evaluations": 800, "pose": [0.0] * 31}]
+    path = save_search_progress(runs, tmp_path / "restarts")
+    assert path.stat().st_size > 1000 and json.loads((tmp_path / "restarts" / "init.json").read_text()) == runs
 
 
 def test_descent_tells_front_from_back_on_the_golden_frame(brown, brown_observation):

@@ -76,12 +76,26 @@ def save_search_progress(trace: list[dict], out: str | Path) -> Path:
     tmp.write_text(json.dumps(trace, indent=1))
     tmp.replace(out / "init.json")
     fig, ax = plt.subplots(figsize=(6.4, 3.6))
-    x = [row["evaluations"] for row in trace]
-    y = [row["best_cost"] for row in trace]
-    ax.plot(x, y, marker="o")
+    runs, stages = [], []          # with restarts, a row holding a "pose" closes each run's stages
     for row in trace:
-        ax.annotate(f"{row['stage']} ({row['hypotheses']})", (row["evaluations"], row["best_cost"]),
-                    textcoords="offset points", xytext=(4, 4), fontsize=7)
+        if "pose" in row:
+            runs.append((stages, row))
+            stages = []
+        else:
+            stages.append(row)
+    if stages or not runs:
+        runs.append((stages, None))
+    for number, (stages, result) in enumerate(runs, start=1):
+        line, = ax.plot([row["evaluations"] for row in stages], [row["best_cost"] for row in stages], marker="o",
+                        label=f"search {number}" if len(runs) > 1 else None)
+        for row in stages:
+            ax.annotate(f"{row['stage']} ({row['hypotheses']})", (row["evaluations"], row["best_cost"]),
+                        textcoords="offset points", xytext=(4, 4), fontsize=7)
+        if result is not None:
+            ax.plot([result["evaluations"]], [result["best_cost"]], marker="*", markersize=12, color=line.get_color())
+    if len(runs) > 1:
+        ax.legend(fontsize=7, title="the cheapest run's pose is kept (stars: each run's result)",
+                  title_fontsize=7)
     ax.set_xlabel("likelihood evaluations spent")
     ax.set_ylabel("best cost (lower is better)")
     ax.set_title("first-frame search (--init auto)")
