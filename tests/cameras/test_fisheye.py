@@ -64,9 +64,11 @@ def test_pinhole_views_are_unchanged_by_fisheye_neighbours():
     pinhole = cameras.select([0, 2])
     assert not pinhole.any_fisheye and cameras.any_fisheye
     points = torch.from_numpy(random_points(100))[None]
-    assert torch.equal(cameras.project(points).uv[[0, 2]], pinhole.project(points).uv)
+    # the same pinhole model, to rounding: vectorised loops round differently with the batch's size
+    # on some CPUs (1e-13 px on an AMD EPYC); a fisheye model applied by mistake is pixels off
+    torch.testing.assert_close(cameras.project(points).uv[[0, 2]], pinhole.project(points).uv, rtol=0, atol=1e-9)
     uv = pinhole.project(points).uv[:, 0]
-    assert torch.equal(cameras.select([0, 2]).rays(uv)[1], pinhole.rays(uv)[1])
+    torch.testing.assert_close(cameras.select([0, 2]).rays(uv)[1], pinhole.rays(uv)[1], rtol=0, atol=1e-12)
 
 
 @pytest.mark.parametrize("skew", [False, True])

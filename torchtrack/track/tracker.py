@@ -73,7 +73,9 @@ class TrackerConfig:
             and front and back differ in cost only there.
         auto_restarts: independent runs of the whole ``auto`` search, each with its headings turned
             by a further share of their spacing (2: the second run's headings lie halfway between
-            the first's) and its own random draws; the cheapest result wins.
+            the first's; 3: thirds) and its own random draws; the cheapest result wins. On the
+            wider benchmark's 75 start frames (15 motions, 5 frames each) 3 runs start 69 within
+            60 mm and 2 runs 66, at 1.5 times the time of 2.
         auto_motion_seconds, auto_motion_speed: the direction-of-motion cue of ``auto``. The
             cone model's silhouettes barely tell front from back, but a person who covers ground
             walks forward: where the sequence has a frame ``auto_motion_seconds`` later (or at
@@ -136,7 +138,7 @@ class TrackerConfig:
     auto_sweep_iterations: int = 30
     auto_refinements: int = 2
     auto_descent_steps: int = 200
-    auto_restarts: int = 2
+    auto_restarts: int = 3
     auto_motion_seconds: float = 0.5
     auto_motion_speed: float = 500.0
     translation_window_mm: float = 500.0
