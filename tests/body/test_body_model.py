@@ -283,3 +283,23 @@ def test_leg_presets_bend_the_legs_and_keep_the_feet_on_the_floor():
     assert float(right[ra, 0] - right[la, 0]) > 200.0
     with pytest.raises(ValueError, match="unknown leg preset"):
         with_legs(base, "split", shape)
+
+
+def test_bend_leans_the_torso_towards_the_facing_and_keeps_the_legs():
+    from torchtrack.body.pose import with_bend, with_legs
+    shape = BodyShape.default(1700.0)
+    model = BodyModel(shape).double()
+    heading = 0.9
+    forward = torch.tensor([math.cos(heading), math.sin(heading)], dtype=torch.float64)
+    for base in (canonical_pose(shape, heading=heading), with_legs(canonical_pose(shape, heading=heading), "crouch", shape)):
+        J0 = model(base[None]).joints[0]
+        for angle in (0.7, 1.3):
+            J = model(with_bend(base, angle)[None]).joints[0]
+            legs = [JOINT_NAMES.index(n) for n in ("l_hip", "l_knee", "l_ankle", "r_hip", "r_knee", "r_ankle", "pelvis")]
+            assert torch.allclose(J[legs], J0[legs], atol=1e-6)          # the legs keep their place
+            head = JOINT_NAMES.index("head_top")
+            lean = (J[head] - J[JOINT_NAMES.index("pelvis")])
+            up0 = (J0[head] - J0[JOINT_NAMES.index("pelvis")])
+            tilt = torch.arccos(torch.dot(lean, up0) / (lean.norm() * up0.norm()))
+            assert float(tilt) == pytest.approx(angle, abs=1e-6)          # the torso tilts by the angle
+            assert float(lean[:2] @ forward) > 0.9 * float(lean[:2].norm())   # towards the facing

@@ -149,6 +149,29 @@ def test_auto_init_runs_with_hpso_refinement(brown, brown_observation, small_ini
     _inside_window(tracker, r, location, tracker.config.translation_window_mm)
 
 
+def test_auto_init_bends_the_starts_where_the_hull_is_low(brown, brown_observation, small_init):
+    """A hull lower than 3/4 of the standing body (a bow, a crouch, a lean): every start of the
+    sweep is also bent forward by each of ``auto_bends``; a standing hull gets upright starts only."""
+    from dataclasses import replace
+
+    tracker = make_tracker(brown, pf(), init="auto", auto_headings=2, auto_keep=1, auto_refinements=1,
+                           auto_descent_steps=0, auto_restarts=1, seed=2, init_searches=small_init.searches)
+    n = small_init.budget
+    location = tracker.locate(SimpleNamespace(foreground=brown[0].masks))
+    assert tracker.standing(location)
+    low = replace(location, top=location.bottom + 0.6 * (location.top - location.bottom))
+    assert not tracker.standing(low)
+    said = []
+    tracker._say = said.append
+    pose, evaluations = tracker.initialise(brown_observation, low, tracker.generator(0))
+    assert any("24 starting poses" in line and "3 bends" in line for line in said), said
+    # as in the standing case, with 3 x 8 sweep searches instead of 8
+    assert evaluations == (24 * n + 24) + 1 + (2 * n + 2) + (8 * n + 8) + 50 + (2 * n + 2)
+    assert torch.isfinite(pose).all()
+    with pytest.raises(ValueError, match="auto_bends"):
+        TrackerConfig(auto_bends=(0.5, float("nan")))
+
+
 def test_auto_init_runs_with_descent(brown, brown_observation, small_init):
     """The default path: the kept hypothesis and its flip descended, arm presets, and the two
     finalists and their flips descended again; every gradient step counts as an evaluation."""

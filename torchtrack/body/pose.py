@@ -113,3 +113,15 @@ def with_legs(poses: torch.Tensor, preset: str, shape: BodyShape) -> torch.Tenso
     out[..., 7], out[..., 9], out[..., 11], out[..., 13] = lh, lk, rh, rk
     out[..., 5] = out[..., 5] - (straight - bent)
     return out
+
+
+def with_bend(poses: torch.Tensor, angle: float) -> torch.Tensor:
+    """``poses`` [..., 31] bent forward at the hips by ``angle`` (rad): the pelvis pitched
+    forward about its left-right axis and both hips flexed by the same angle, so that the torso
+    leans towards the facing while the legs keep their direction in the world (a bow, a
+    crouch over the knees, a kick's lean). Returns a copy."""
+    out = poses.clone()
+    out[..., 1] = out[..., 1] + angle
+    out[..., 7] = out[..., 7] + angle
+    out[..., 11] = out[..., 11] + angle
+    return out

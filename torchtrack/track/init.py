@@ -54,14 +54,21 @@ class Initialiser:
         self.init_trace.append({"stage": stage, "best_cost": float(costs.min()), "hypotheses": int(costs.numel()),
                                 "evaluations": int(counter.evaluations)})
 
+    def standing(self, location: PersonLocation) -> bool:
+        """Whether the located hull is as tall as the standing body (over 3/4 of its stature):
+        else the person crouches, sits, bows or leans."""
+        shape = self.model.shape
+        leg = float(max(shape.lengths[2] + shape.lengths[3], shape.lengths[6] + shape.lengths[7]))
+        stature = leg + float(shape.lengths[0] + shape.lengths[17]) + ANKLE_HEIGHT_MM
+        return location.top - location.bottom > 0.75 * stature
+
     def start_pose(self, location: PersonLocation, heading: float | torch.Tensor = 0.0) -> torch.Tensor:
         """[31] canonical pose at the located person (pelvis height from the hull's bottom);
         [K, 31] for K headings."""
         shape = self.model.shape
         leg = float(max(shape.lengths[2] + shape.lengths[3], shape.lengths[6] + shape.lengths[7]))
-        stature = leg + float(shape.lengths[0] + shape.lengths[17]) + ANKLE_HEIGHT_MM
         c = location.centre.to(self.dtype)
-        if location.top - location.bottom > 0.75 * stature:     # standing: feet near the hull's bottom
+        if self.standing(location):                             # standing: feet near the hull's bottom
             z = location.bottom + leg + ANKLE_HEIGHT_MM - 40.0
         else:                                                   # sitting / crouching
             z = float(c[2])
@@ -142,7 +149,9 @@ class Initialiser:
            either way, the pelvis lowered to match: HPSO's first, position step cannot lower a
            pelvis held up by straight legs), searched by HPSO with ``auto_sweep_iterations``
            iterations a step, all at once (:meth:`HPSO.run_many`), with the two-way silhouette
-           term (weight ``auto_bidirectional_weight``) and a wide shoulder spread.
+           term (weight ``auto_bidirectional_weight``) and a wide shoulder spread. Where the
+           hull is lower than 3/4 of the standing body (:meth:`standing`), every start is also
+           bent forward at the hips by each of ``auto_bends`` (:func:`~torchtrack.body.pose.with_bend`).
         2. The ``auto_keep`` best and, with ``auto_flip``, their front/back kinematic flips
            (:func:`~torchtrack.body.fit.flip_facing`): the cone model's silhouettes barely tell
            front from back, so each surviving hypothesis is also tried facing the other way;
@@ -189,7 +198,7 @@ class Initialiser:
         likelihood, ``smooth`` its bilinear form for descent (None: no descent);
         ``heading_offset``: the headings are turned by this share of their spacing."""
         from torchtrack.body.fit import flip_facing
-        from torchtrack.body.pose import ARM_DOFS, CLAVICLE_DOFS, with_arms, with_legs
+        from torchtrack.body.pose import ARM_DOFS, CLAVICLE_DOFS, with_arms, with_bend, with_legs
 
         cfg = self.config
         k = max(int(cfg.auto_headings), 1)
@@ -228,8 +237,11 @@ class Initialiser:
                                 dtype=self.dtype, device=self.device)
         starts = self.start_pose(location, heading=headings)                  # [K, 31]
         starts = torch.cat([starts] + [with_legs(starts, leg, self.model.shape) for leg in cfg.auto_legs])
+        bends = () if self.standing(location) else tuple(cfg.auto_bends)
+        starts = torch.cat([starts] + [with_bend(starts, angle) for angle in bends])
         sweep = self.init_searches.hpso(inertia_c=float(cfg.auto_sweep_iterations))
-        self._say(f"init: searching {starts.shape[0]} starting poses ({k} headings x {1 + len(cfg.auto_legs)} leg starts)")
+        self._say(f"init: searching {starts.shape[0]} starting poses ({k} headings x {1 + len(cfg.auto_legs)} leg starts"
+                  + (f" x {1 + len(bends)} bends: the hull is lower than a standing body)" if bends else ")"))
         poses, costs = sweep.run_many(cost, bounds.clamp(starts), bounds, generator, spread=spread)
         self._trace("heading and leg sweep", costs, cost)
         keep = ranked(poses, costs).argsort()[:max(int(cfg.auto_keep), 1)]

@@ -62,6 +62,11 @@ class TrackerConfig:
         auto_legs: names of :data:`~torchtrack.body.pose.LEG_PRESETS` tried as leg starts of every
             heading (besides straight legs); empty: none. The crouch found a crouched fighting
             stance (rendered spin-kick, frame 0: 415 -> 60 mm) that the strides did not.
+        auto_bends: forward bends (rad) of the pelvis, the legs kept in place, added to every start
+            of ``auto``'s sweep where the hull is lower than 3/4 of the standing body (a crouch,
+            a bow, a kick's lean; on the wider benchmark 4 of its 75 start frames). The tuning
+            motions' low frames lean 48 degrees (a dance's bow) and 81 (the side kick), which
+            upright starts do not reach; 0.7 and 1.3 rad lie near them. (): no bent starts.
         auto_sweep_iterations: PSO iterations a hierarchy step in the heading sweep (its inertia
             schedule's C; 30: half the paper's 60).
         auto_refinements: HPSO passes around every kept candidate and flip (only where
@@ -135,6 +140,7 @@ class TrackerConfig:
     auto_flip: bool = True
     auto_arms: tuple[str, ...] = ("bent", "guard", "side", "up")
     auto_legs: tuple[str, ...] = ("stride_left", "stride_right", "crouch")
+    auto_bends: tuple[float, ...] = (0.7, 1.3)
     auto_sweep_iterations: int = 30
     auto_refinements: int = 2
     auto_descent_steps: int = 200
@@ -169,6 +175,8 @@ class TrackerConfig:
         if not (self.auto_motion_seconds >= 0 and self.auto_motion_speed >= 0):
             raise ValueError(f"auto_motion_seconds, auto_motion_speed: expected >= 0, got "
                              f"{self.auto_motion_seconds}, {self.auto_motion_speed}")
+        if not all(abs(float(a)) <= math.pi / 2 for a in self.auto_bends):   # NaN fails too
+            raise ValueError(f"auto_bends: expected angles within +-pi/2 rad, got {tuple(self.auto_bends)}")
         if int(self.auto_descent_steps) < 0:
             raise ValueError(f"auto_descent_steps: expected >= 0, got {self.auto_descent_steps}")
         if int(self.auto_restarts) < 1:
