@@ -241,7 +241,8 @@ class Initialiser:
         starts = torch.cat([starts] + [with_bend(starts, angle) for angle in bends])
         sweep = self.init_searches.hpso(inertia_c=float(cfg.auto_sweep_iterations))
         self._say(f"init: searching {starts.shape[0]} starting poses ({k} headings x {1 + len(cfg.auto_legs)} leg starts"
-                  + (f" x {1 + len(bends)} bends: the hull is lower than a standing body)" if bends else ")"))
+                  + (f" x {1 + len(bends)} bends ({', '.join(f'{a:g}' for a in (0.0,) + bends)} rad): "
+                     f"the hull is lower than a standing body)" if bends else ")"))
         poses, costs = sweep.run_many(cost, bounds.clamp(starts), bounds, generator, spread=spread)
         self._trace("heading and leg sweep", costs, cost)
         keep = ranked(poses, costs).argsort()[:max(int(cfg.auto_keep), 1)]
