@@ -54,18 +54,14 @@ def _reference(data: Path, seq, model, frame: int):
     raise SystemExit(f"{data}: the sequence has neither ground truth nor an initial pose to compare with")
 
 
-def _basin_cost(tracker, frame, ref_pose, cfg) -> float:
-    """Exact cost of ``ref_pose`` [31] descended on ``frame``'s smooth likelihood (the auto
-    search's weights and refinement, within a tracked frame's window around it)."""
-    from torchtrack.optim import Descent
-
-    observation = tracker.observe(frame)
-    weight = cfg.auto_bidirectional_weight
-    exact = tracker.cost(observation, bidirectional_weight=weight)
-    smooth = tracker.cost(observation, bidirectional_weight=weight, lookup="bilinear")
+def _basin_cost(tracker, observation, exact, ref_pose, cfg) -> float:
+    """``exact`` cost of ``ref_pose`` [31] descended on ``observation``'s smooth likelihood (the
+    auto search's weights and refinement, within a tracked frame's window around it)."""
+    smooth = tracker.cost(observation, bidirectional_weight=cfg.auto_bidirectional_weight, lookup="bilinear")
     bounds = tracker.tracking_bounds(ref_pose.to(tracker.bounds.lower))   # a later frame's window around it
     start = bounds.clamp(ref_pose[None].to(bounds.lower))
-    found, _ = Descent(steps=max(int(cfg.auto_descent_steps), 1)).run(smooth, start, bounds)
+    descent = tracker.init_searches.descent(steps=max(int(cfg.auto_descent_steps), 1))
+    found, _ = descent.run(smooth, start, bounds)
     return float(torch.minimum(exact(found), exact(start)).min())
 
 
@@ -129,13 +125,14 @@ def main() -> None:
                 err = float((result.joints - ref_joints).norm(dim=-1).mean())
                 line = (f"sequence={data.name} frame={frame} seed={seed} error_mm={err:.1f} seconds={dt:.1f} "
                         f"evaluations={result.evaluations}")
-                cost = tracker.cost(tracker.observe(seq[frame]), bidirectional_weight=cfg.auto_bidirectional_weight)
+                observation = tracker.observe(seq[frame])
+                cost = tracker.cost(observation, bidirectional_weight=cfg.auto_bidirectional_weight)
                 line += f" cost_found={float(cost(result.pose[None])[0]):.4f}"
                 if ref_pose is not None:
                     turn = (float(result.pose[2]) - float(ref_pose[2]) + math.pi) % (2 * math.pi) - math.pi
                     ok = abs(turn) < math.pi / 2
                     facing.append(ok)
-                    found_cost, basin = float(cost(result.pose[None])[0]), _basin_cost(tracker, seq[frame], ref_pose, cfg)
+                    found_cost, basin = float(cost(result.pose[None])[0]), _basin_cost(tracker, observation, cost, ref_pose, cfg)
                     line += (f" cost_reference={float(cost(ref_pose[None])[0]):.4f} cost_reference_basin={basin:.4f}"
                              f" heading_error_rad={turn:.2f} facing_ok={ok}")
                     if err > 60:

@@ -35,8 +35,7 @@ def canonical_pose(shape: BodyShape | None = None, heading: float | torch.Tensor
     shape = BodyShape.default() if shape is None else shape
     heading = torch.as_tensor(heading, dtype=dtype, device=device)
     if translation is None:
-        leg = float(max(shape.lengths[2] + shape.lengths[3], shape.lengths[6] + shape.lengths[7]))
-        translation = torch.tensor([0.0, 0.0, leg + ANKLE_HEIGHT_MM], dtype=dtype, device=device)
+        translation = torch.tensor([0.0, 0.0, shape.leg_mm + ANKLE_HEIGHT_MM], dtype=dtype, device=device)
     translation = torch.as_tensor(translation, dtype=dtype, device=device)
     if translation.shape[-1] != 3:
         raise ValueError(f"expected translation [3] or [N, 3], got {list(translation.shape)}")
@@ -107,7 +106,7 @@ def with_legs(poses: torch.Tensor, preset: str, shape: BodyShape) -> torch.Tenso
     def height(thigh: float, calf: float, hip: float, knee: float) -> float:
         return thigh * math.cos(hip) + calf * math.cos(hip + knee)
 
-    straight = max(L[2] + L[3], L[6] + L[7])
+    straight = shape.leg_mm
     bent = max(height(L[2], L[3], lh, lk), height(L[6], L[7], rh, rk))
     out = poses.clone()
     out[..., 7], out[..., 9], out[..., 11], out[..., 13] = lh, lk, rh, rk

@@ -150,6 +150,12 @@ class BodyShape:
         return torch.stack([L[0], L[2], L[3], L[6], L[7], -L[10], -L[11], -L[14], -L[15], L[17]])
 
     @property
+    def leg_mm(self) -> float:
+        """Length of the longer leg, thigh plus calf (hip to ankle, straight), in mm."""
+        L = self.lengths
+        return float(max(L[2] + L[3], L[6] + L[7]))
+
+    @property
     def radii(self) -> torch.Tensor:
         """[10, 2] (radius at the cone origin, radius at its far end) in mm."""
         return self.limbs[:, :2]

@@ -58,18 +58,16 @@ class Initialiser:
         """Whether the located hull is as tall as the standing body (over 3/4 of its stature):
         else the person crouches, sits, bows or leans."""
         shape = self.model.shape
-        leg = float(max(shape.lengths[2] + shape.lengths[3], shape.lengths[6] + shape.lengths[7]))
-        stature = leg + float(shape.lengths[0] + shape.lengths[17]) + ANKLE_HEIGHT_MM
+        stature = shape.leg_mm + float(shape.lengths[0] + shape.lengths[17]) + ANKLE_HEIGHT_MM   # legs, torso, head
         return location.top - location.bottom > 0.75 * stature
 
     def start_pose(self, location: PersonLocation, heading: float | torch.Tensor = 0.0) -> torch.Tensor:
         """[31] canonical pose at the located person (pelvis height from the hull's bottom);
         [K, 31] for K headings."""
         shape = self.model.shape
-        leg = float(max(shape.lengths[2] + shape.lengths[3], shape.lengths[6] + shape.lengths[7]))
         c = location.centre.to(self.dtype)
         if self.standing(location):                             # standing: feet near the hull's bottom
-            z = location.bottom + leg + ANKLE_HEIGHT_MM - 40.0
+            z = location.bottom + shape.leg_mm + ANKLE_HEIGHT_MM - 40.0
         else:                                                   # sitting / crouching
             z = float(c[2])
         t = torch.stack([c[0], c[1], c.new_tensor(z)])
