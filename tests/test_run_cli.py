@@ -81,8 +81,13 @@ def test_run_folder(full_run, walk):
             assert isinstance(f[key], float) and math.isfinite(f[key]), key
         assert not f["lost"]
     # 50 particles a search, plus one evaluation for the failed-search check (tracker.recovery)
-    # and one for each re-search's result
-    assert [f["evaluations"] for f in frames] == [0] + [51 + 51 * f["researches"] for f in frames[1:]]
+    # and one for each re-search's result, plus 203 for the polish (tracker.descent_steps: 200
+    # gradient steps, their start and the exact costs of the two poses), again where a re-search
+    # changed the pose
+    polish = 203
+    for f in frames[1:]:
+        assert 51 + polish + 51 * f["researches"] <= f["evaluations"] <= 51 + 2 * polish + 51 * f["researches"]
+    assert frames[0]["evaluations"] == 0
     assert summary["frames"] == 3 and summary["lost_frames"] == 0
     assert summary["researched_frames"] == sum(f["researches"] > 0 for f in frames)
     assert summary["suspect_frames"] == sum(f["suspect"] for f in frames)
@@ -346,9 +351,11 @@ def test_demo_result_is_pinned(walk, tmp_path):
     summary = json.loads((out / "metrics.json").read_text())["summary"]
     assert summary["frames"] == 3 and summary["lost_frames"] == 0
     frames = json.loads((out / "metrics.json").read_text())["frames"]
-    # 7200 a search, + 1 for the failed-search check (no frame is searched again here)
+    # 7200 a search, + 1 for the failed-search check (no frame is searched again here), + 203 for
+    # the polish (tracker.descent_steps: 200 gradient steps and their start, and the exact costs
+    # of the searched and the polished pose)
     assert [f["researches"] for f in frames] == [0, 0, 0]
-    assert summary["algo"] == "hpso" and summary["evaluations_per_frame"] == 7201
+    assert summary["algo"] == "hpso" and summary["evaluations_per_frame"] == 7201 + 203
     assert summary["mean_error_mm"] == pytest.approx(PINNED_DEMO_ERROR_MM, abs=0.5)
 
 

@@ -336,7 +336,7 @@ def test_auto_init_faces_the_motion(brown, brown_observation, small_init):
 # ------------------------------------------------------------------ later frames
 def test_lost_frame_keeps_the_pose_and_tracking_continues(blank_middle):
     opt = tiny_hpso()
-    tracker = make_tracker(blank_middle, opt, init="given")
+    tracker = make_tracker(blank_middle, opt, init="given", descent_steps=0)   # the polish: its own test
     results = tracker.track(blank_middle)
     assert [r.index for r in results] == [0, 1, 2]
     first, lost, after = results
@@ -409,3 +409,32 @@ def test_later_frames_search_within_motion_std_windows(brown, blank_middle, brow
     assert float(bounds.upper[14] - bounds.lower[14]) == pytest.approx(8 * float(std[14]), rel=1e-5)
     with pytest.raises(ValueError, match="motion_std"):
         Tracker(tracker.model, brown.cameras, Spy(), motion_std=torch.zeros(31))
+
+
+def test_the_polish_brings_an_estimate_left_off_its_basin_back(brown, blank_middle, brown_observation):
+    """A search that ends with the root 60 mm and an arm 0.2 rad off: the gradient polish
+    (``descent_steps``) takes the frame back towards the truth, within the frame's window, and
+    counts its evaluations; with 0 steps the estimate is reported as the search left it."""
+    from torchtrack.track.recovery import RecoverySettings
+    offset = torch.zeros(31)
+    offset[3], offset[16] = 60.0, 0.2
+
+    class Off:
+        def run(self, cost, mean, bounds, generator, spread=None, previous=None):
+            return bounds.clamp(mean + offset), None
+
+    truth, found = brown.initial_pose.to(torch.float32), {}
+    for steps in (0, 100):
+        tracker = make_tracker(brown, Off(), init="given", descent_steps=steps,
+                               recovery=RecoverySettings(enabled=False))
+        reuse_observation(tracker, brown_observation)
+        first, second = tracker.track(blank_middle, [0, 2])
+        found[steps] = second
+        bounds = tracker.tracking_bounds(first.pose)
+        assert bool((second.pose >= bounds.lower - 1e-4).all() and (second.pose <= bounds.upper + 1e-4).all())
+    error = {k: float((r.joints - tracker.model(truth[None]).joints[0]).norm(dim=-1).mean()) for k, r in found.items()}
+    assert error[0] > 40.0 and error[100] < 0.5 * error[0]
+    assert found[100].cost < found[0].cost
+    assert found[100].evaluations >= found[0].evaluations + 100
+    with pytest.raises(ValueError, match="descent_steps"):
+        TrackerConfig(descent_steps=-1)

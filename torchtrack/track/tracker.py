@@ -18,7 +18,7 @@ from torchtrack.body.dofs import NUM_DOFS, TRANSLATION_DOFS
 from torchtrack.cameras import Cameras
 from torchtrack.eval.metrics import joint_error
 from torchtrack.likelihood import LikelihoodSettings, PoseCost
-from torchtrack.optim import Bounds
+from torchtrack.optim import Bounds, Descent
 from torchtrack.optim.base import check_finite_start
 
 from torchtrack.observe.settings import ObserveSettings
@@ -122,6 +122,18 @@ class TrackerConfig:
             constant-velocity prediction, within the anatomical limits); the motion term, the
             search window and the swarm are centred there too. 0: the previous pose, as in the
             paper.
+        descent_steps: gradient steps that polish every later frame's estimate after its search
+            (:class:`~torchtrack.optim.Descent`, projected Adam on the same likelihood with
+            ``lookup="bilinear"``, plus the motion term, within the frame's search window); the
+            polished pose is kept where its exact cost is lower. HPSO stops 0.05-0.2 above the
+            bottom of its basin, and a search over one DOF group at a time misses a root
+            translated by 50-100 mm with the limbs bent to match (the benchmark's hops and jumps).
+            200 steps at ``descent_lr`` 0.02 were chosen on the wider benchmark's tuning motions
+            (HPSO, the given start: 58.7 mm without, 38.1 / 32.5 / 28.6 mm with 50 / 100 / 200
+            steps, 27.4 with 400 at 0.01), about 0.4 s a frame on one CPU thread. 0: the
+            search's estimate as it is (the paper's tracker).
+        descent_lr: the polish's first step size (rad, and 100 mm for the translation, a step;
+            it decays to a tenth along a half cosine).
         recovery: failed-search detection and re-search (:mod:`torchtrack.track.recovery`).
         pose_limits: ``anatomical`` (search within :func:`default_limits`) or ``sequence`` (within
             the sequence's ``pose_limits``; ``python -m torchtrack.run`` passes them as ``limits``).
@@ -159,6 +171,8 @@ class TrackerConfig:
     locate_misses: int = 0
     motion_prior: float = 0.0
     predict: float = 0.0
+    descent_steps: int = 200
+    descent_lr: float = 0.02
     recovery: RecoverySettings = RecoverySettings()
     pose_limits: str = "anatomical"
 
@@ -179,6 +193,9 @@ class TrackerConfig:
             raise ValueError(f"auto_bends: expected angles within +-pi/2 rad, got {tuple(self.auto_bends)}")
         if int(self.auto_descent_steps) < 0:
             raise ValueError(f"auto_descent_steps: expected >= 0, got {self.auto_descent_steps}")
+        if int(self.descent_steps) < 0 or not self.descent_lr > 0:
+            raise ValueError(f"descent_steps, descent_lr: expected >= 0 and > 0, got "
+                             f"{self.descent_steps}, {self.descent_lr}")
         if int(self.auto_restarts) < 1:
             raise ValueError(f"auto_restarts: expected >= 1, got {self.auto_restarts}")
         if int(self.auto_sweep_iterations) < 1:
@@ -442,11 +459,21 @@ class Tracker(Initialiser):
             bounds = self.tracking_bounds(centre)
             pose, state = self.optimiser.run(cost, centre, bounds, generator,
                                              spread=spread, previous=previous_state)
+            smooth = None
+            if int(self.config.descent_steps) > 0:
+                smooth = self.cost(observation, lookup="bilinear")
+                if self.config.motion_prior > 0:
+                    smooth = MotionPrior(smooth, centre, self.motion_std, self.config.motion_prior)
+                smooth = CountingCost(smooth)
+                pose = self._polish(cost, smooth, pose, bounds)
             if self.recovery is not None:   # a failed search is searched again (track/recovery.py)
+                searched = pose
                 pose, state, researches, suspect = self.recovery.search(
                     self, cost, pose, state, previous_pose, previous_state, generator, t,
                     self._frame_seconds(sequence, t))
-            evaluations = cost.evaluations
+                if smooth is not None and pose is not searched:
+                    pose = self._polish(cost, smooth, pose, self.bounds)
+            evaluations = cost.evaluations + (smooth.evaluations if smooth is not None else 0)
         if pose is None:   # never seen yet: nothing to report but NaNs
             nan = torch.full((NUM_DOFS,), math.nan, dtype=self.dtype, device=self.device)
             return FrameResult(t, nan, torch.full((15, 3), math.nan, dtype=self.dtype, device=self.device),
@@ -462,6 +489,14 @@ class Tracker(Initialiser):
             self.recovery.accept(t, self._frame_seconds(sequence, t), result.pose, result.joints,
                                  result.cost, suspect or lost)
         return result, state
+
+    def _polish(self, cost, smooth, pose: torch.Tensor, bounds: Bounds) -> torch.Tensor:
+        """[31] ``pose`` after ``config.descent_steps`` gradient steps on ``smooth`` within
+        ``bounds``, where that lowers the exact ``cost`` (else ``pose`` unchanged)."""
+        found, _ = Descent(steps=int(self.config.descent_steps), lr=float(self.config.descent_lr)).run(
+            smooth, pose[None], bounds)
+        costs = cost(torch.stack([pose, found[0].to(pose)]))
+        return found[0].to(pose) if bool(costs[1] < costs[0]) else pose
 
     def _replay_recovery(self, sequence, written) -> None:
         """Start the failed-search check afresh, with the frames a resumed run already wrote (on
