@@ -81,12 +81,12 @@ def test_run_folder(full_run, walk):
             assert isinstance(f[key], float) and math.isfinite(f[key]), key
         assert not f["lost"]
     # 50 particles a search, plus one evaluation for the failed-search check (tracker.recovery)
-    # and one for each re-search's result, plus 203 for the polish (tracker.descent_steps: 200
-    # gradient steps, their start and the exact costs of the two poses), again where a re-search
-    # changed the pose
-    polish = 203
+    # and one for each re-search's result, plus the polish (tracker.descent_steps: 26 to 201
+    # gradient evaluations, stopped after 25 steps without gain, and the exact costs of the two
+    # poses), again where a re-search changed the pose
     for f in frames[1:]:
-        assert 51 + polish + 51 * f["researches"] <= f["evaluations"] <= 51 + 2 * polish + 51 * f["researches"]
+        searches = 51 + 51 * f["researches"]
+        assert searches + 28 <= f["evaluations"] <= searches + 2 * 203
     assert frames[0]["evaluations"] == 0
     assert summary["frames"] == 3 and summary["lost_frames"] == 0
     assert summary["researched_frames"] == sum(f["researches"] > 0 for f in frames)
@@ -351,11 +351,11 @@ def test_demo_result_is_pinned(walk, tmp_path):
     summary = json.loads((out / "metrics.json").read_text())["summary"]
     assert summary["frames"] == 3 and summary["lost_frames"] == 0
     frames = json.loads((out / "metrics.json").read_text())["frames"]
-    # 7200 a search, + 1 for the failed-search check (no frame is searched again here), + 203 for
-    # the polish (tracker.descent_steps: 200 gradient steps and their start, and the exact costs
-    # of the searched and the polished pose)
+    # 7200 a search, + 1 for the failed-search check (no frame is searched again here), + the
+    # polish (tracker.descent_steps: up to 200 gradient steps and their start, stopped after 25
+    # without gain, and the exact costs of the searched and the polished pose)
     assert [f["researches"] for f in frames] == [0, 0, 0]
-    assert summary["algo"] == "hpso" and summary["evaluations_per_frame"] == 7201 + 203
+    assert summary["algo"] == "hpso" and 7201 + 28 <= summary["evaluations_per_frame"] <= 7201 + 203
     assert summary["mean_error_mm"] == pytest.approx(PINNED_DEMO_ERROR_MM, abs=0.5)
 
 

@@ -63,3 +63,20 @@ def test_pose_scale_and_validation():
     bounds = Bounds(torch.full((31,), -1.0), torch.full((31,), 1.0))
     with pytest.raises(ValueError, match=r"hypotheses \[K, D\]"):
         Descent().run(lambda x: x.sum(-1), torch.zeros(31), bounds)
+
+
+def test_patience_stops_once_no_row_improves():
+    """With ``patience``, the descent stops once every row's best cost stalled (a row at the
+    sphere's minimum from the start), and keeps going while any row still improves."""
+    mean, bounds, cost, scale = sphere_problem(torch.device("cpu"), torch.float64)
+    optimum, _ = Descent(steps=400, lr=0.05).run(cost, mean[None], bounds, scale=scale)
+    stalled = CountingCost(cost, bounds=bounds)
+    _, c = Descent(steps=300, lr=0.05, patience=10, tolerance=1e-6).run(stalled, optimum, bounds, scale=scale)
+    assert stalled.calls == 11 and float(c[0]) == pytest.approx(float(cost(optimum)[0]), abs=1e-6)
+    moving = CountingCost(cost, bounds=bounds)
+    x, c = Descent(steps=300, lr=0.05, patience=10, tolerance=1e-6).run(
+        moving, torch.cat([optimum, mean[None]]), bounds, scale=scale)
+    assert 11 < moving.calls <= 301
+    assert float(c[1]) < 1e-3 * float(cost(mean[None])[0])
+    with pytest.raises(ValueError, match="patience"):
+        Descent(patience=-1)

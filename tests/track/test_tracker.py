@@ -424,8 +424,8 @@ def test_the_polish_brings_an_estimate_left_off_its_basin_back(brown, blank_midd
             return bounds.clamp(mean + offset), None
 
     truth, found = brown.initial_pose.to(torch.float32), {}
-    for steps in (0, 100):
-        tracker = make_tracker(brown, Off(), init="given", descent_steps=steps,
+    for steps, patience in ((0, 0), (100, 0), (200, 25)):     # (200, 25): the defaults
+        tracker = make_tracker(brown, Off(), init="given", descent_steps=steps, descent_patience=patience,
                                recovery=RecoverySettings(enabled=False))
         reuse_observation(tracker, brown_observation)
         first, second = tracker.track(blank_middle, [0, 2])
@@ -433,8 +433,9 @@ def test_the_polish_brings_an_estimate_left_off_its_basin_back(brown, blank_midd
         bounds = tracker.tracking_bounds(first.pose)
         assert bool((second.pose >= bounds.lower - 1e-4).all() and (second.pose <= bounds.upper + 1e-4).all())
     error = {k: float((r.joints - tracker.model(truth[None]).joints[0]).norm(dim=-1).mean()) for k, r in found.items()}
-    assert error[0] > 40.0 and error[100] < 0.5 * error[0]
-    assert found[100].cost < found[0].cost
-    assert found[100].evaluations >= found[0].evaluations + 100
+    assert error[0] > 40.0 and error[100] < 0.5 * error[0] and error[200] < 0.5 * error[0]
+    assert found[100].cost < found[0].cost and found[200].cost < found[0].cost
+    assert found[100].evaluations == found[0].evaluations + 101 + 2     # the steps, their start, 2 exact costs
+    assert found[0].evaluations + 26 + 2 <= found[200].evaluations <= found[0].evaluations + 201 + 2
     with pytest.raises(ValueError, match="descent_steps"):
         TrackerConfig(descent_steps=-1)

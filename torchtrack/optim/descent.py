@@ -49,14 +49,22 @@ class Descent:
         lr: first step size in scaled units (0.01: 0.01 rad and 1 mm for a pose).
         final_lr: last step size as a share of ``lr``.
         betas: Adam's moment decays.
+        patience, tolerance: stop early once no row's best cost fell by more than ``tolerance``
+            over the last ``patience`` steps (0: always all ``steps``). The schedule stays that
+            of ``steps``; the steps not taken are the small late ones.
     """
 
     steps: int = 200
     lr: float = 0.01
     final_lr: float = 0.1
     betas: tuple[float, float] = (0.9, 0.999)
+    patience: int = 0
+    tolerance: float = 1e-4
 
     def __post_init__(self):
+        if int(self.patience) < 0 or not self.tolerance >= 0:
+            raise ValueError(f"Descent: expected patience >= 0 and tolerance >= 0, got "
+                             f"patience={self.patience}, tolerance={self.tolerance}")
         if int(self.steps) < 1 or not self.lr > 0 or not 0 < self.final_lr <= 1:
             raise ValueError(f"Descent: expected steps >= 1, lr > 0 and 0 < final_lr <= 1, got "
                              f"steps={self.steps}, lr={self.lr}, final_lr={self.final_lr}")
@@ -78,7 +86,8 @@ class Descent:
         m, v = torch.zeros_like(z), torch.zeros_like(z)
         b1, b2 = self.betas
         best, best_cost = z.clone(), torch.full_like(z[:, 0], math.inf)
-        steps = int(self.steps)
+        steps, patience = int(self.steps), int(self.patience)
+        trail = []                                   # the best costs of the last `patience` steps
         for k in range(steps + 1):
             zk = z.detach().requires_grad_(True)
             with torch.enable_grad():
@@ -91,6 +100,11 @@ class Descent:
             best_cost = torch.where(better, c, best_cost)
             if k == steps:
                 break
+            if patience:
+                trail.append(best_cost.clone())
+                if len(trail) > patience:
+                    if not bool(((trail.pop(0) - best_cost) > self.tolerance).any()):
+                        break
             grad = torch.nan_to_num(grad, nan=0.0, posinf=0.0, neginf=0.0)
             m.mul_(b1).add_(grad, alpha=1 - b1)
             v.mul_(b2).addcmul_(grad, grad, value=1 - b2)

@@ -130,10 +130,14 @@ class TrackerConfig:
             translated by 50-100 mm with the limbs bent to match (the benchmark's hops and jumps).
             200 steps at ``descent_lr`` 0.02 were chosen on the wider benchmark's tuning motions
             (HPSO, the given start: 58.7 mm without, 38.1 / 32.5 / 28.6 mm with 50 / 100 / 200
-            steps, 27.4 with 400 at 0.01), about 0.4 s a frame on one CPU thread. 0: the
-            search's estimate as it is (the paper's tracker).
+            steps, 27.4 with 400 at 0.01), about 0.4 s a frame on one CPU thread at 640x480
+            without ``descent_patience``. 0: the search's estimate as it is (the paper's tracker).
         descent_lr: the polish's first step size (rad, and 100 mm for the translation, a step;
             it decays to a tenth along a half cosine).
+        descent_patience: the polish stops early once its cost fell by less than 1e-4 over
+            this many steps (0: always ``descent_steps``). 25 gives the tune split's 28.6 mm of
+            all 200 steps (50: 28.3) at a third of the polish's time on the demo (0.25 against
+            0.70 s a frame at 320x240).
         recovery: failed-search detection and re-search (:mod:`torchtrack.track.recovery`).
         pose_limits: ``anatomical`` (search within :func:`default_limits`) or ``sequence`` (within
             the sequence's ``pose_limits``; ``python -m torchtrack.run`` passes them as ``limits``).
@@ -173,6 +177,7 @@ class TrackerConfig:
     predict: float = 0.0
     descent_steps: int = 200
     descent_lr: float = 0.02
+    descent_patience: int = 25
     recovery: RecoverySettings = RecoverySettings()
     pose_limits: str = "anatomical"
 
@@ -193,9 +198,9 @@ class TrackerConfig:
             raise ValueError(f"auto_bends: expected angles within +-pi/2 rad, got {tuple(self.auto_bends)}")
         if int(self.auto_descent_steps) < 0:
             raise ValueError(f"auto_descent_steps: expected >= 0, got {self.auto_descent_steps}")
-        if int(self.descent_steps) < 0 or not self.descent_lr > 0:
-            raise ValueError(f"descent_steps, descent_lr: expected >= 0 and > 0, got "
-                             f"{self.descent_steps}, {self.descent_lr}")
+        if int(self.descent_steps) < 0 or not self.descent_lr > 0 or int(self.descent_patience) < 0:
+            raise ValueError(f"descent_steps, descent_lr, descent_patience: expected >= 0, > 0 and >= 0, got "
+                             f"{self.descent_steps}, {self.descent_lr}, {self.descent_patience}")
         if int(self.auto_restarts) < 1:
             raise ValueError(f"auto_restarts: expected >= 1, got {self.auto_restarts}")
         if int(self.auto_sweep_iterations) < 1:
@@ -493,8 +498,8 @@ class Tracker(Initialiser):
     def _polish(self, cost, smooth, pose: torch.Tensor, bounds: Bounds) -> torch.Tensor:
         """[31] ``pose`` after ``config.descent_steps`` gradient steps on ``smooth`` within
         ``bounds``, where that lowers the exact ``cost`` (else ``pose`` unchanged)."""
-        found, _ = Descent(steps=int(self.config.descent_steps), lr=float(self.config.descent_lr)).run(
-            smooth, pose[None], bounds)
+        found, _ = Descent(steps=int(self.config.descent_steps), lr=float(self.config.descent_lr),
+                           patience=int(self.config.descent_patience)).run(smooth, pose[None], bounds)
         costs = cost(torch.stack([pose, found[0].to(pose)]))
         return found[0].to(pose) if bool(costs[1] < costs[0]) else pose
 
