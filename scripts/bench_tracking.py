@@ -3,12 +3,14 @@
 Usage:
     python scripts/bench_tracking.py [--data SEQ] [--cache DIR] [--tracked 3] [--size 640x480]
         [--threads 2] [--devices cpu,cuda] [--setups hpso_sequential,hpso_two_pass,hpso_parallel,apf_a,pf_a]
-        [--bidirectional-weight W] [--compile]
+        [--bidirectional-weight W] [--descent-steps N] [--compile]
 
 Without ``--data`` the first ``1 + tracked`` frames of ``builtin:walk`` are rendered once
 (4 views, ``--size``, 5 empty-scene plates) into ``--cache`` and reused. Each setup is read from
 its preset in ``configs/`` and tracks frames 0..tracked with ``init="given"``: frame 0 only
-takes the given pose, the timed frames are the ones after it. Per setup and device:
+takes the given pose, the timed frames are the ones after it. The per-frame gradient polish
+(``tracker.descent_steps``) is off unless ``--descent-steps`` is given, so the figures are the
+paper's setups' searches. Per setup and device:
 
 First lines: ``date``, ``machine`` (CPU model from /proc/cpuinfo), ``cpus``, ``threads``,
 ``torch``, ``load_1min`` (the host's load average), ``likelihood_backend`` (PoseCost's, on the
@@ -177,12 +179,12 @@ def likelihood_config(compile_geometry: bool, bidirectional_weight: float | None
 
 def bench_device(seq, device: torch.device, dtype: torch.dtype, setups, tracked: int,
                  compile_geometry: bool = False, bidirectional_weight: float | None = None,
-                 background_model: str = "mixture") -> None:
+                 background_model: str = "mixture", descent_steps: int = 0) -> None:
     dev = device.type + ("_compiled" if compile_geometry else "")
     shape = seq.body_shape if seq.body_shape is not None else BodyShape.default()
     model = BodyModel(shape).to(device=device, dtype=dtype)
     clock = Clock(device)
-    tracker = TimedTracker(model, seq.cameras, None, config=TrackerConfig(init="given"),
+    tracker = TimedTracker(model, seq.cameras, None, config=TrackerConfig(init="given", descent_steps=descent_steps),
                            likelihood=likelihood_config(compile_geometry, bidirectional_weight),
                            observe_config=ObserveSettings(background_model=background_model))
     tracker.clock = clock
@@ -265,6 +267,9 @@ def main(argv=None) -> int:
     parser.add_argument("--bidirectional-weight", type=float, default=None,
                         help="weight of the two-way silhouette term (default: the tracker's, "
                              f"{LikelihoodConfig().bidirectional_weight}; 0: the framework's one-way likelihood)")
+    parser.add_argument("--descent-steps", type=int, default=0,
+                        help="the per-frame polish's gradient steps (default 0: the paper's searches alone; "
+                             f"the tracker's default is {TrackerConfig().descent_steps})")
     parser.add_argument("--compile", action="store_true",
                         help="also time with the likelihood's geometry graph compiled (torch.compile)")
     args = parser.parse_args(argv)
@@ -274,6 +279,8 @@ def main(argv=None) -> int:
         parser.error(f"unknown --setups {unknown}; valid: {list(SETUPS)}")
     if args.tracked < 1:
         parser.error("--tracked must be at least 1")
+    if args.descent_steps < 0:
+        parser.error("--descent-steps must be 0 or more")
     devices = (args.devices.split(",") if args.devices
                else ["cpu"] + (["cuda"] if torch.cuda.is_available() else []))
     torch.set_num_threads(args.threads)
@@ -301,10 +308,10 @@ def main(argv=None) -> int:
         if device.type == "cuda":
             emit("cuda_device", torch.cuda.get_device_name(device).replace(" ", "_"))
         bench_device(seq, device, dtype, setups, args.tracked, bidirectional_weight=args.bidirectional_weight,
-                     background_model=args.background_model)
+                     background_model=args.background_model, descent_steps=args.descent_steps)
         if args.compile and device.type == "cpu":
             bench_device(seq, device, dtype, setups, args.tracked, compile_geometry=True,
-                         bidirectional_weight=args.bidirectional_weight)
+                         bidirectional_weight=args.bidirectional_weight, descent_steps=args.descent_steps)
     return 0
 
 
