@@ -135,9 +135,10 @@ class TrackerConfig:
         descent_lr: the polish's first step size (rad, and 100 mm for the translation, a step;
             it decays to a tenth along a half cosine).
         descent_patience: the polish stops early once its cost fell by less than 1e-4 over
-            this many steps (0: always ``descent_steps``). 25 gives the tune split's 28.6 mm of
-            all 200 steps (50: 28.3) at a third of the polish's time on the demo (0.25 against
-            0.70 s a frame at 320x240).
+            this many steps (0: always ``descent_steps``). 25 takes a third of the polish's time
+            on the demo (0.25 against 0.70 s a frame at 320x240); on the tune split, seeds 0 / 1
+            / 2, it gives 28.6 / 29.1 / 40.6 mm against 28.6 / 27.9 / 29.2 with all 200 steps
+            (seed 2: one sequence lost, the others within 1-6 mm).
         recovery: failed-search detection and re-search (:mod:`torchtrack.track.recovery`).
         pose_limits: ``anatomical`` (search within :func:`default_limits`) or ``sequence`` (within
             the sequence's ``pose_limits``; ``python -m torchtrack.run`` passes them as ``limits``).
