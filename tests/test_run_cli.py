@@ -83,10 +83,12 @@ def test_run_folder(full_run, walk):
     # 50 particles a search, plus one evaluation for the failed-search check (tracker.recovery)
     # and one for each re-search's result, plus the polish (tracker.descent_steps: 26 to 201
     # gradient evaluations, stopped after 25 steps without gain, and the exact costs of the two
-    # poses), again where a re-search changed the pose
+    # poses), again where a re-search changed the pose, plus the one-arm restarts
+    # (tracker.arm_restarts: 10 hypotheses of 31 evaluations and their exact costs, and a polish)
+    arms = 10 * 31 + 10
     for f in frames[1:]:
         searches = 51 + 51 * f["researches"]
-        assert searches + 28 <= f["evaluations"] <= searches + 2 * 203
+        assert searches + 2 * 28 + arms <= f["evaluations"] <= searches + 3 * 203 + arms
     assert frames[0]["evaluations"] == 0
     assert summary["frames"] == 3 and summary["lost_frames"] == 0
     assert summary["researched_frames"] == sum(f["researches"] > 0 for f in frames)
@@ -353,9 +355,13 @@ def test_demo_result_is_pinned(walk, tmp_path):
     frames = json.loads((out / "metrics.json").read_text())["frames"]
     # 7200 a search, + 1 for the failed-search check (no frame is searched again here), + the
     # polish (tracker.descent_steps: up to 200 gradient steps and their start, stopped after 25
-    # without gain, and the exact costs of the searched and the polished pose)
+    # without gain, and the exact costs of the searched and the polished pose), + the one-arm
+    # restarts (tracker.arm_restarts: 5 presets x 2 arms, 31 evaluations each and their exact
+    # costs, then a polish of the cheapest)
     assert [f["researches"] for f in frames] == [0, 0, 0]
-    assert summary["algo"] == "hpso" and 7201 + 28 <= summary["evaluations_per_frame"] <= 7201 + 203
+    polish, arms = (28, 203), 10 * 31 + 10
+    assert summary["algo"] == "hpso"
+    assert 7201 + 2 * polish[0] + arms <= summary["evaluations_per_frame"] <= 7201 + 2 * polish[1] + arms
     assert summary["mean_error_mm"] == pytest.approx(PINNED_DEMO_ERROR_MM, abs=0.5)
 
 

@@ -426,7 +426,7 @@ def test_the_polish_brings_an_estimate_left_off_its_basin_back(brown, blank_midd
     truth, found = brown.initial_pose.to(torch.float32), {}
     for steps, patience in ((0, 0), (100, 0), (200, 25)):     # (200, 25): the defaults
         tracker = make_tracker(brown, Off(), init="given", descent_steps=steps, descent_patience=patience,
-                               recovery=RecoverySettings(enabled=False))
+                               arm_restarts=(), recovery=RecoverySettings(enabled=False))
         reuse_observation(tracker, brown_observation)
         first, second = tracker.track(blank_middle, [0, 2])
         found[steps] = second
@@ -439,3 +439,30 @@ def test_the_polish_brings_an_estimate_left_off_its_basin_back(brown, blank_midd
     assert found[0].evaluations + 26 + 2 <= found[200].evaluations <= found[0].evaluations + 201 + 2
     with pytest.raises(ValueError, match="descent_steps"):
         TrackerConfig(descent_steps=-1)
+
+
+def test_arm_restarts_bring_back_an_arm_left_in_another_basin(brown, blank_middle, brown_observation):
+    """A search that leaves the golden frame's left arm raised above the head (1.06 m off at the wrist)
+    is not brought back by the polish alone, and is by the one-arm restarts (``arm_restarts``)."""
+    from torchtrack.body.pose import LEFT_ARM_DOFS, with_arms
+    from torchtrack.track.recovery import RecoverySettings
+    truth = brown.initial_pose.to(torch.float32)
+    arm = list(LEFT_ARM_DOFS)
+
+    class ArmOut:
+        def run(self, cost, mean, bounds, generator, spread=None, previous=None):
+            out = truth.clone()
+            out[arm] = with_arms(truth[None], "up")[0][arm]
+            return out, None
+
+    error = {}
+    for restarts in ((), ("down", "bent", "side")):
+        tracker = make_tracker(brown, ArmOut(), init="given", arm_restarts=restarts,   # a window that holds it
+                               track_window_std=100.0, track_window_rad=3.0, recovery=RecoverySettings(enabled=False))
+        reuse_observation(tracker, brown_observation)
+        first, second = tracker.track(blank_middle, [0, 2])
+        wrist = (second.joints - tracker.model(truth[None]).joints[0]).norm(dim=-1)[5]   # l_wrist
+        error[bool(restarts)] = float(wrist)
+    assert error[False] > 150.0 and error[True] < 40.0
+    with pytest.raises(ValueError, match="arm_restarts"):
+        TrackerConfig(arm_restarts=("wave",))

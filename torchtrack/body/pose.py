@@ -67,6 +67,9 @@ ARM_PRESETS: dict[str, dict[int, float]] = {
 
 #: The DOFs of both arms: clavicles (14-15, 20-21), shoulders and elbows (16-19, 22-25).
 ARM_DOFS: tuple[int, ...] = tuple(range(14, 26))
+#: One arm's DOFs each: its clavicle, shoulder and elbow.
+LEFT_ARM_DOFS: tuple[int, ...] = tuple(range(14, 20))
+RIGHT_ARM_DOFS: tuple[int, ...] = tuple(range(20, 26))
 #: The clavicles' DOFs (left rx, ry, right rx, ry): weakly seen; at rest in :func:`canonical_pose`.
 CLAVICLE_DOFS: tuple[int, ...] = (14, 15, 20, 21)
 

@@ -15,6 +15,7 @@ import torch
 
 from torchtrack.body import BodyModel, default_limits, default_std
 from torchtrack.body.dofs import NUM_DOFS, TRANSLATION_DOFS
+from torchtrack.body.pose import LEFT_ARM_DOFS, RIGHT_ARM_DOFS
 from torchtrack.cameras import Cameras
 from torchtrack.eval.metrics import joint_error
 from torchtrack.likelihood import LikelihoodSettings, PoseCost
@@ -139,6 +140,14 @@ class TrackerConfig:
             on the demo (0.25 against 0.70 s a frame at 320x240); on the tune split, seeds 0 / 1
             / 2, it gives 28.6 / 29.1 / 40.6 mm against 28.6 / 27.9 / 29.2 with all 200 steps
             (seed 2: one sequence lost, the others within 1-6 mm).
+        arm_restarts: names of :data:`~torchtrack.body.pose.ARM_PRESETS`: on every later frame,
+            after the polish, each arm in turn is also set to each of them (the rest of the
+            polished pose kept), all descended ``arm_restart_steps`` steps at once within the
+            anatomical limits; the cheapest is polished fully and replaces the estimate where its
+            exact cost is lower. An arm that has slid into another basin over a few frames (its
+            cost rising with the error only slowly, so the failed-search check does not fire)
+            is not brought back by a local search. Empty: none.
+        arm_restart_steps: the gradient steps of each arm hypothesis before the cheapest is chosen.
         recovery: failed-search detection and re-search (:mod:`torchtrack.track.recovery`).
         pose_limits: ``anatomical`` (search within :func:`default_limits`) or ``sequence`` (within
             the sequence's ``pose_limits``; ``python -m torchtrack.run`` passes them as ``limits``).
@@ -179,6 +188,8 @@ class TrackerConfig:
     descent_steps: int = 200
     descent_lr: float = 0.02
     descent_patience: int = 25
+    arm_restarts: tuple[str, ...] = ("down", "bent", "guard", "side", "up")
+    arm_restart_steps: int = 30
     recovery: RecoverySettings = RecoverySettings()
     pose_limits: str = "anatomical"
 
@@ -206,7 +217,10 @@ class TrackerConfig:
             raise ValueError(f"auto_restarts: expected >= 1, got {self.auto_restarts}")
         if int(self.auto_sweep_iterations) < 1:
             raise ValueError(f"auto_sweep_iterations: expected >= 1, got {self.auto_sweep_iterations}")
-        for name, chosen, known in (("auto_arms", self.auto_arms, ARM_PRESETS), ("auto_legs", self.auto_legs, LEG_PRESETS)):
+        if int(self.arm_restart_steps) < 1:
+            raise ValueError(f"arm_restart_steps: expected >= 1, got {self.arm_restart_steps}")
+        for name, chosen, known in (("auto_arms", self.auto_arms, ARM_PRESETS), ("auto_legs", self.auto_legs, LEG_PRESETS),
+                                    ("arm_restarts", self.arm_restarts, ARM_PRESETS)):
             unknown = [a for a in chosen if a not in known]
             if unknown:
                 raise ValueError(f"{name}: unknown presets {unknown}; expected names of {sorted(known)}")
@@ -472,6 +486,8 @@ class Tracker(Initialiser):
                     smooth = MotionPrior(smooth, centre, self.motion_std, self.config.motion_prior)
                 smooth = CountingCost(smooth)
                 pose = self._polish(cost, smooth, pose, bounds)
+                if self.config.arm_restarts:
+                    pose = self._restart_arms(cost, smooth, pose)
             if self.recovery is not None:   # a failed search is searched again (track/recovery.py)
                 searched = pose
                 pose, state, researches, suspect = self.recovery.search(
@@ -496,13 +512,32 @@ class Tracker(Initialiser):
                                  result.cost, suspect or lost)
         return result, state
 
-    def _polish(self, cost, smooth, pose: torch.Tensor, bounds: Bounds) -> torch.Tensor:
+    def _polish(self, cost, smooth, pose: torch.Tensor, bounds: Bounds, against=None) -> torch.Tensor:
         """[31] ``pose`` after ``config.descent_steps`` gradient steps on ``smooth`` within
-        ``bounds``, where that lowers the exact ``cost`` (else ``pose`` unchanged)."""
+        ``bounds``, where that lowers the exact ``cost`` below ``pose``'s (or below ``against``'s,
+        [31], which is returned otherwise)."""
         found, _ = Descent(steps=int(self.config.descent_steps), lr=float(self.config.descent_lr),
                            patience=int(self.config.descent_patience)).run(smooth, pose[None], bounds)
-        costs = cost(torch.stack([pose, found[0].to(pose)]))
-        return found[0].to(pose) if bool(costs[1] < costs[0]) else pose
+        keep = pose if against is None else against
+        costs = cost(torch.stack([keep, found[0].to(pose)]))
+        return found[0].to(pose) if bool(costs[1] < costs[0]) else keep
+
+    def _restart_arms(self, cost, smooth, pose: torch.Tensor) -> torch.Tensor:
+        """[31] ``pose``, or the cheapest of its one-arm restarts (``config.arm_restarts``) after
+        ``config.arm_restart_steps`` steps on ``smooth`` and a full :meth:`_polish`, where that
+        lowers the exact ``cost``."""
+        from torchtrack.body.pose import with_arms
+        starts = []
+        for preset in self.config.arm_restarts:
+            moved = with_arms(pose[None], preset)[0]
+            for arm in (LEFT_ARM_DOFS, RIGHT_ARM_DOFS):
+                start = pose.clone()
+                start[list(arm)] = moved[list(arm)]
+                starts.append(start)
+        found, _ = Descent(steps=int(self.config.arm_restart_steps), lr=float(self.config.descent_lr)).run(
+            smooth, self.bounds.clamp(torch.stack(starts)), self.bounds)
+        best = found[int(cost(found).argmin())]
+        return self._polish(cost, smooth, best, self.bounds, against=pose)
 
     def _replay_recovery(self, sequence, written) -> None:
         """Start the failed-search check afresh, with the frames a resumed run already wrote (on
