@@ -15,11 +15,10 @@ import torch
 
 from torchtrack.body import BodyModel, default_limits, default_std
 from torchtrack.body.dofs import NUM_DOFS, TRANSLATION_DOFS
-from torchtrack.body.pose import LEFT_ARM_DOFS, RIGHT_ARM_DOFS
 from torchtrack.cameras import Cameras
 from torchtrack.eval.metrics import joint_error
 from torchtrack.likelihood import LikelihoodSettings, PoseCost
-from torchtrack.optim import Bounds, Descent
+from torchtrack.optim import Bounds
 from torchtrack.optim.base import check_finite_start
 
 from torchtrack.observe.settings import ObserveSettings
@@ -29,6 +28,7 @@ from .init import Initialiser, InitSearches
 from .observer import Observer
 from .locate import PersonLocation, locate_person
 from .recovery import Recovery, RecoverySettings
+from .refine import polish, restart_arms
 
 INIT_MODES = ("auto", "canonical", "given")
 
@@ -146,7 +146,8 @@ class TrackerConfig:
             anatomical limits; the cheapest is polished fully and replaces the estimate where its
             exact cost is lower. An arm that has slid into another basin over a few frames (its
             cost rising with the error only slowly, so the failed-search check does not fire)
-            is not brought back by a local search. Empty: none.
+            is not brought back by a local search. Empty: none; with ``descent_steps`` 0 neither
+            the polish nor these run.
         arm_restart_steps: the gradient steps of each arm hypothesis before the cheapest is chosen.
         recovery: failed-search detection and re-search (:mod:`torchtrack.track.recovery`).
         pose_limits: ``anatomical`` (search within :func:`default_limits`) or ``sequence`` (within
@@ -485,16 +486,16 @@ class Tracker(Initialiser):
                 if self.config.motion_prior > 0:
                     smooth = MotionPrior(smooth, centre, self.motion_std, self.config.motion_prior)
                 smooth = CountingCost(smooth)
-                pose = self._polish(cost, smooth, pose, bounds)
+                pose = polish(self.config, cost, smooth, pose, bounds)
                 if self.config.arm_restarts:
-                    pose = self._restart_arms(cost, smooth, pose)
+                    pose = restart_arms(self.config, cost, smooth, pose, self.bounds)
             if self.recovery is not None:   # a failed search is searched again (track/recovery.py)
                 searched = pose
                 pose, state, researches, suspect = self.recovery.search(
                     self, cost, pose, state, previous_pose, previous_state, generator, t,
                     self._frame_seconds(sequence, t))
                 if smooth is not None and pose is not searched:
-                    pose = self._polish(cost, smooth, pose, self.bounds)
+                    pose = polish(self.config, cost, smooth, pose, self.bounds)
             evaluations = cost.evaluations + (smooth.evaluations if smooth is not None else 0)
         if pose is None:   # never seen yet: nothing to report but NaNs
             nan = torch.full((NUM_DOFS,), math.nan, dtype=self.dtype, device=self.device)
@@ -511,33 +512,6 @@ class Tracker(Initialiser):
             self.recovery.accept(t, self._frame_seconds(sequence, t), result.pose, result.joints,
                                  result.cost, suspect or lost)
         return result, state
-
-    def _polish(self, cost, smooth, pose: torch.Tensor, bounds: Bounds, against=None) -> torch.Tensor:
-        """[31] ``pose`` after ``config.descent_steps`` gradient steps on ``smooth`` within
-        ``bounds``, where that lowers the exact ``cost`` below ``pose``'s (or below ``against``'s,
-        [31], which is returned otherwise)."""
-        found, _ = Descent(steps=int(self.config.descent_steps), lr=float(self.config.descent_lr),
-                           patience=int(self.config.descent_patience)).run(smooth, pose[None], bounds)
-        keep = pose if against is None else against
-        costs = cost(torch.stack([keep, found[0].to(pose)]))
-        return found[0].to(pose) if bool(costs[1] < costs[0]) else keep
-
-    def _restart_arms(self, cost, smooth, pose: torch.Tensor) -> torch.Tensor:
-        """[31] ``pose``, or the cheapest of its one-arm restarts (``config.arm_restarts``) after
-        ``config.arm_restart_steps`` steps on ``smooth`` and a full :meth:`_polish`, where that
-        lowers the exact ``cost``."""
-        from torchtrack.body.pose import with_arms
-        starts = []
-        for preset in self.config.arm_restarts:
-            moved = with_arms(pose[None], preset)[0]
-            for arm in (LEFT_ARM_DOFS, RIGHT_ARM_DOFS):
-                start = pose.clone()
-                start[list(arm)] = moved[list(arm)]
-                starts.append(start)
-        found, _ = Descent(steps=int(self.config.arm_restart_steps), lr=float(self.config.descent_lr)).run(
-            smooth, self.bounds.clamp(torch.stack(starts)), self.bounds)
-        best = found[int(cost(found).argmin())]
-        return self._polish(cost, smooth, best, self.bounds, against=pose)
 
     def _replay_recovery(self, sequence, written) -> None:
         """Start the failed-search check afresh, with the frames a resumed run already wrote (on
