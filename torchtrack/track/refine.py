@@ -25,8 +25,8 @@ def polish(config, cost, smooth, pose: torch.Tensor, bounds: Bounds, against=Non
     found, _ = Descent(steps=int(config.descent_steps), lr=float(config.descent_lr),
                        patience=int(config.descent_patience)).run(smooth, pose[None], bounds)
     keep = pose if against is None else against
-    costs = cost(torch.stack([keep, found[0].to(pose)]))
-    return found[0].to(pose) if bool(costs[1] < costs[0]) else keep
+    costs = cost(torch.stack([keep, found[0]]))
+    return found[0] if bool(costs[1] < costs[0]) else keep
 
 
 def restart_arms(config, cost, smooth, pose: torch.Tensor, bounds: Bounds) -> torch.Tensor:
