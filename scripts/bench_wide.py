@@ -9,7 +9,8 @@
 unseen) at ``--rate`` under ``--root``, as ``scripts/make_benchmark.py --split ... --rates ...
 --out ROOT`` built them. For every sequence (a folder of ``scripts/make_benchmark.py``): the mean, median and per-joint
 joint error (mm), the frames more than 2x the sequence's median error (frames marked lost or
-suspect apart), the re-searches of ``tracker.recovery`` and, for every frame, the estimate's
+suspect apart), the re-searches of ``tracker.recovery``, the frames the backward re-track
+(``tracker.backtrack``) revised and, for every frame, the estimate's
 cost against the truth's (the oracle pose, ``ground_truth/oracle_poses.npy``, under the same
 likelihood): where a frame is off by more than 60 mm and its estimate costs less than the
 truth, the likelihood prefers the wrong pose (its fault); where it costs more, the search did
@@ -70,7 +71,7 @@ def track_one(seq_dir: Path, cfg, observations: Path | None, threads: int) -> di
         rows.append({"t": t, "error_mm": float(err.mean()), "joint_mm": [round(float(e), 1) for e in err],
                      "cost": r.cost, "truth_cost": float(truth.total[0]), "truth_valid": bool(truth.valid[0]),
                      "terms": parts(mine), "truth_terms": parts(truth),
-                     "researches": r.researches, "suspect": r.suspect, "lost": r.lost})
+                     "researches": r.researches, "suspect": r.suspect, "lost": r.lost, "revised": r.revised})
     errors = np.array([x["error_mm"] for x in rows])
     joint = np.array([x["joint_mm"] for x in rows])
     flagged = np.array([x["suspect"] or x["lost"] for x in rows])
@@ -83,6 +84,7 @@ def track_one(seq_dir: Path, cfg, observations: Path | None, threads: int) -> di
         "per_joint_mm": {n: round(float(v), 1) for n, v in zip(JOINT_NAMES, joint.mean(0))},
         "spikes_over_2x_median": spikes, "flagged": int(flagged.sum()),
         "researched_frames": int(sum(x["researches"] > 0 for x in rows)),
+        "revised_frames": int(sum(x["revised"] for x in rows)),
         "truth_invalid_frames": int(sum(not x["truth_valid"] for x in rows)),
         "bad_frames": len(bad),
         "bad_likelihood_fault": int(sum(x["cost"] <= x["truth_cost"] for x in bad)),
@@ -138,17 +140,17 @@ def main(argv=None) -> int:
         j = res["per_joint_mm"]
         print(f"{res['sequence']}: mean {res['mean_mm']:.1f} mm, median {res['median_mm']:.1f}, max "
               f"{res['max_mm']:.1f}, first {res['first_mm']:.1f}; >2x median {res['spikes_over_2x_median']}; "
-              f"re-searched {res['researched_frames']}, flagged {res['flagged']}; truth invalid "
+              f"re-searched {res['researched_frames']}, flagged {res['flagged']}, revised {res['revised_frames']}; truth invalid "
               f"{res['truth_invalid_frames']}; >60 mm frames {res['bad_frames']} (likelihood "
               f"{res['bad_likelihood_fault']}, search {res['bad_search_fault']}); wrists "
               f"{j['l_wrist']:.0f}/{j['r_wrist']:.0f}, elbows {j['l_elbow']:.0f}/{j['r_elbow']:.0f}; "
               f"{res['seconds_per_frame']:.1f} s/frame", flush=True)
-    lines = ["| sequence | mean | median | max | first | >2x median | re-searched | L/R wrist | L/R elbow | "
-             "bad frames (likelihood / search) |", "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| sequence | mean | median | max | first | >2x median | re-searched | revised | L/R wrist | L/R elbow | "
+             "bad frames (likelihood / search) |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in summaries:
         j = r["per_joint_mm"]
         lines.append(f"| {r['sequence']} | {r['mean_mm']:.1f} | {r['median_mm']:.1f} | {r['max_mm']:.1f} | "
-                     f"{r['first_mm']:.1f} | {len(r['spikes_over_2x_median'])} | {r['researched_frames']} | "
+                     f"{r['first_mm']:.1f} | {len(r['spikes_over_2x_median'])} | {r['researched_frames']} | {r['revised_frames']} | "
                      f"{j['l_wrist']:.0f} / {j['r_wrist']:.0f} | {j['l_elbow']:.0f} / {j['r_elbow']:.0f} | "
                      f"{r['bad_frames']} ({r['bad_likelihood_fault']} / {r['bad_search_fault']}) |")
     mean = sum(r["mean_mm"] for r in summaries) / len(summaries)

@@ -6,7 +6,9 @@ those tests swap in a 3-particle, 2-iteration HPSO through ``torchtrack.track.tr
 """
 from __future__ import annotations
 
+import json
 import math
+from dataclasses import replace
 from types import SimpleNamespace
 
 import pytest
@@ -466,3 +468,98 @@ def test_arm_restarts_bring_back_an_arm_left_in_another_basin(brown, blank_middl
     assert error[False] > 150.0 and error[True] < 40.0
     with pytest.raises(ValueError, match="arm_restarts"):
         TrackerConfig(arm_restarts=("wave",))
+
+
+@pytest.fixture(scope="module")
+def golden_thrice(brown, tmp_path_factory):
+    """The golden frame three times in our own layout (a person who holds still)."""
+    frame = brown[0]
+    out = tmp_path_factory.mktemp("golden_thrice") / "seq"
+    with SequenceWriter(out, brown.cameras, fps=60.0) as writer:
+        for _ in range(3):
+            writer.write_frame(frame.images, frame.masks)
+        writer.close(body_shape=brown.body_shape, initial_pose=brown.initial_pose)
+    return load_sequence(out)
+
+
+def test_backtrack_revises_the_frames_before_a_restart_that_moved_an_arm(brown, golden_thrice, brown_observation,
+                                                                        tmp_path):
+    """A start with the left arm above the head, and a search that stays where it starts: frame 1's
+    one-arm restart brings the arm back (``moved_mm``), and the backward re-track replaces frame 0
+    (``revised``), in the results and in the run folder; with ``backtrack.enabled`` off frame 0
+    keeps the wrong arm, and a re-track that would cost more replaces nothing."""
+    from torchtrack.body.pose import LEFT_ARM_DOFS, with_arms
+    from torchtrack.track.backtrack import BacktrackSettings, backtrack
+    from torchtrack.track.recovery import RecoverySettings
+    from torchtrack.track.results import RunWriter
+    truth = brown.initial_pose.to(torch.float32)
+    start = truth.clone()
+    start[list(LEFT_ARM_DOFS)] = with_arms(truth[None], "up")[0][list(LEFT_ARM_DOFS)]
+
+    class Stay:
+        def run(self, cost, mean, bounds, generator, spread=None, previous=None):
+            return mean.clone(), None
+
+    found = {}
+    for enabled in (False, True):
+        model = BodyModel(brown.body_shape).to(dtype=torch.float32)
+        config = TrackerConfig(init="given", arm_restarts=("down", "bent", "side"), recovery=RecoverySettings(enabled=False),
+                               backtrack=BacktrackSettings(enabled=enabled))
+        tracker = reuse_observation(Tracker(model, brown.cameras, Stay(), config=config, initial_pose=start),
+                                    brown_observation)
+        writer = RunWriter(tmp_path / f"run_{enabled}", {"enabled": enabled})
+        results = tracker.track(golden_thrice, [0, 1, 2], writer=writer)
+        writer.close()
+        wrist = [float((r.joints - model(truth[None]).joints[0]).norm(dim=-1)[5]) for r in results]
+        found[enabled] = (results, wrist, (tmp_path / f"run_{enabled}" / "frames.jsonl").read_text())
+        assert results[1].moved_mm > 100.0 and wrist[1] < 40.0      # the restart brought the arm back
+    (off, wrist_off, _), (on, wrist_on, text) = found[False], found[True]
+    assert wrist_off[0] > 150.0 and not off[0].revised
+    assert wrist_on[0] < 40.0 and on[0].revised and on[0].cost < off[0].cost
+    assert not on[1].revised and not on[2].revised
+    written = [json.loads(line) for line in text.splitlines()]
+    assert [w["index"] for w in written] == [0, 1, 2] and written[0]["revised"] and not written[1]["revised"]
+    assert written[0]["pose"] == pytest.approx(on[0].pose.double().tolist(), abs=1e-6)
+
+    # the forward frame 0 with a cost below any re-track's: nothing is replaced
+    cheap = replace(off[0], cost=-1.0)
+    assert backtrack(tracker, golden_thrice, [cheap], off[1], lambda i: brown_observation) == []
+    with pytest.raises(ValueError, match="moved_mm"):
+        BacktrackSettings(moved_mm=0.0)
+
+
+def test_backtrack_after_a_resume_revises_the_frames_written_before_it(brown, golden_thrice, brown_observation,
+                                                                     tmp_path):
+    """A run stopped after frame 0 and resumed revises frame 0 as the uninterrupted run does."""
+    from torchtrack.body.pose import LEFT_ARM_DOFS, with_arms
+    from torchtrack.track.recovery import RecoverySettings
+    from torchtrack.track.results import RunWriter
+    truth = brown.initial_pose.to(torch.float32)
+    start = truth.clone()
+    start[list(LEFT_ARM_DOFS)] = with_arms(truth[None], "up")[0][list(LEFT_ARM_DOFS)]
+
+    class Stay:
+        def run(self, cost, mean, bounds, generator, spread=None, previous=None):
+            return mean.clone(), None
+
+    def tracker():
+        config = TrackerConfig(init="given", arm_restarts=("down", "side"), recovery=RecoverySettings(enabled=False))
+        model = BodyModel(brown.body_shape).to(dtype=torch.float32)
+        return reuse_observation(Tracker(model, brown.cameras, Stay(), config=config, initial_pose=start),
+                                 brown_observation)
+
+    whole = RunWriter(tmp_path / "whole", {"run": 1})
+    tracker().track(golden_thrice, [0, 1, 2], writer=whole)
+    whole.close()
+    first = RunWriter(tmp_path / "parts", {"run": 1})
+    tracker().track(golden_thrice, [0], writer=first)
+    first.close()
+    again = RunWriter(tmp_path / "parts", {"run": 1}, resume=True)
+    tracker().track(golden_thrice, [1, 2], writer=again, start_state=again.start_state())
+    again.close()
+    read = [[json.loads(line) for line in (tmp_path / name / "frames.jsonl").read_text().splitlines()]
+            for name in ("whole", "parts")]
+    assert [w["revised"] for w in read[0]] == [True, False, False]
+    for a, b in zip(*read):
+        assert a["index"] == b["index"] and a["revised"] == b["revised"]
+        assert a["pose"] == pytest.approx(b["pose"], abs=1e-6) and a["cost"] == pytest.approx(b["cost"], abs=1e-6)

@@ -6,7 +6,8 @@ Layout of a run folder:
 - ``frames.jsonl``: one JSON line per tracked frame, appended (and flushed) as soon as the
   frame is found: index, pose [31], joints [15][3] mm, cost, edge, silhouette, overlap,
   seconds, evaluations, lost, error_mm, observe_seconds (the part of seconds spent on the
-  observation);
+  observation), researches and suspect (the failed-search check), moved_mm and revised (the
+  backward re-track, which writes the frames it replaces again);
 - ``checkpoint.pt``: the last frame's pose and optimiser state (for ``--resume``);
 - ``.lock``: held while a process writes the folder (:class:`RunLock`: an advisory ``fcntl``
   lock, the owner's pid and host inside); a second writer is refused;
@@ -37,13 +38,43 @@ import socket
 import sys
 import tempfile
 import time
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from .tracker import FrameResult
+
+@dataclass(frozen=True)
+class FrameResult:
+    """One tracked frame.
+
+    Attributes:
+        index: frame index in the tracked sequence.
+        pose: [31] estimate (framework order); joints: [15, 3] mm.
+        cost, edge, silhouette, overlap: the likelihood's terms at the estimate.
+        seconds: wall time of the frame (its observation included); evaluations: cost
+            evaluations spent.
+        lost: True when the person was not seen (pose kept from the previous frame).
+        error_mm: mean joint error against the ground truth, or None.
+    """
+
+    index: int
+    pose: torch.Tensor
+    joints: torch.Tensor
+    cost: float
+    edge: float
+    silhouette: float
+    overlap: float
+    seconds: float
+    evaluations: int
+    lost: bool
+    error_mm: float | None = None
+    observe_seconds: float = 0.0    # of ``seconds``: the observation (computed, or read from a store)
+    researches: int = 0             # re-searches after a failed search (torchtrack.track.recovery)
+    suspect: bool = False           # the estimate still failed that check after them
+    moved_mm: float = 0.0           # how far (largest joint, mm) a restart or re-search moved the estimate
+    revised: bool = False           # replaced by a backward re-track (torchtrack.track.backtrack)
 
 
 def _finite_or_none(v):
@@ -380,6 +411,17 @@ class RunWriter:
         atomic_write(self.checkpoint_path,
                      lambda tmp: torch.save({"index": result.index, "pose": pose, "state": state}, tmp))
         self._last = result.index
+
+    def revise(self, revised: list[FrameResult]) -> None:
+        """Replace frames already written by their revised results (a backward re-track,
+        :mod:`torchtrack.track.backtrack`): ``frames.jsonl`` is written again whole."""
+        by = {r.index: r for r in revised}
+        self.previous = [by.get(r.index, r) for r in self.previous]
+        frames = [by.get(r.index, r) for r in self._read_frames()]
+        try:
+            atomic_text(self.frames_path, "".join(json.dumps(_result_to_json(r)) + "\n" for r in frames))
+        except OSError as err:
+            raise _named(err, self.frames_path) from None
 
     def close(self) -> None:
         """Release the run folder (:class:`RunLock`); :meth:`finish` does it too."""

@@ -23,12 +23,14 @@ from torchtrack.optim.base import check_finite_start
 
 from torchtrack.observe.settings import ObserveSettings
 
+from .backtrack import BacktrackSettings, backtrack, joint_gap_mm
 from .costs import CountingCost, MotionPrior, pose_spread_of as _spread
 from .init import Initialiser, InitSearches
 from .observer import Observer
 from .locate import PersonLocation, locate_person
 from .recovery import Recovery, RecoverySettings
 from .refine import polish, restart_arms
+from .results import FrameResult
 
 INIT_MODES = ("auto", "canonical", "given")
 
@@ -150,6 +152,8 @@ class TrackerConfig:
             the polish nor these run.
         arm_restart_steps: the gradient steps of each arm hypothesis before the cheapest is chosen.
         recovery: failed-search detection and re-search (:mod:`torchtrack.track.recovery`).
+        backtrack: where a restart or re-search moved a joint far, the frames before tracked
+            again backwards from it (:mod:`torchtrack.track.backtrack`).
         pose_limits: ``anatomical`` (search within :func:`default_limits`) or ``sequence`` (within
             the sequence's ``pose_limits``; ``python -m torchtrack.run`` passes them as ``limits``).
     """
@@ -192,6 +196,7 @@ class TrackerConfig:
     arm_restarts: tuple[str, ...] = ("down", "bent", "guard", "side", "up")
     arm_restart_steps: int = 30
     recovery: RecoverySettings = RecoverySettings()
+    backtrack: BacktrackSettings = BacktrackSettings()
     pose_limits: str = "anatomical"
 
     def __post_init__(self):
@@ -225,36 +230,6 @@ class TrackerConfig:
             unknown = [a for a in chosen if a not in known]
             if unknown:
                 raise ValueError(f"{name}: unknown presets {unknown}; expected names of {sorted(known)}")
-
-
-@dataclass(frozen=True)
-class FrameResult:
-    """One tracked frame.
-
-    Attributes:
-        index: frame index in the tracked sequence.
-        pose: [31] estimate (framework order); joints: [15, 3] mm.
-        cost, edge, silhouette, overlap: the likelihood's terms at the estimate.
-        seconds: wall time of the frame (its observation included); evaluations: cost
-            evaluations spent.
-        lost: True when the person was not seen (pose kept from the previous frame).
-        error_mm: mean joint error against the ground truth, or None.
-    """
-
-    index: int
-    pose: torch.Tensor
-    joints: torch.Tensor
-    cost: float
-    edge: float
-    silhouette: float
-    overlap: float
-    seconds: float
-    evaluations: int
-    lost: bool
-    error_mm: float | None = None
-    observe_seconds: float = 0.0    # of ``seconds``: the observation (computed, or read from a store)
-    researches: int = 0             # re-searches after a failed search (torchtrack.track.recovery)
-    suspect: bool = False           # the estimate still failed that check after them
 
 
 def usable_views(observation, config: TrackerConfig) -> torch.Tensor:
@@ -439,11 +414,13 @@ class Tracker(Initialiser):
         return self.bounds.clamp(previous_pose + self.config.predict * step)
 
     def track_frame(self, frame, previous_pose, previous_state, t: int, sequence=None, observation=None,
-                    before_pose=None):
+                    before_pose=None, backward: bool = False):
         """Track one frame. Returns ``(FrameResult, state)`` (state for filters, or None).
 
         ``observation``: the frame's observation if already computed (``frame`` is then not read).
-        ``before_pose``: the accepted pose before ``previous_pose`` (for ``config.predict``)."""
+        ``before_pose``: the accepted pose before ``previous_pose`` (for ``config.predict``).
+        ``backward``: a frame tracked again from the one after it (:mod:`.backtrack`): its search
+        and polish only, no one-arm restarts and no failed-search check."""
         t0 = time.perf_counter()
         if observation is None:
             observation = self.observe(frame)
@@ -453,7 +430,7 @@ class Tracker(Initialiser):
         fg_views = int(usable_views(observation, self.config).sum())
         lost = fg_views < self.config.lost_min_views
         evaluations = 0
-        researches, suspect = 0, False
+        researches, suspect, moved = 0, False, 0.0
         state = previous_state
         likelihood = None            # the frame's PoseCost, built once for the search and the result
         if lost:
@@ -487,15 +464,18 @@ class Tracker(Initialiser):
                     smooth = MotionPrior(smooth, centre, self.motion_std, self.config.motion_prior)
                 smooth = CountingCost(smooth)
                 pose = polish(self.config, cost, smooth, pose, bounds)
-                if self.config.arm_restarts:
-                    pose = restart_arms(self.config, cost, smooth, pose, self.bounds)
-            if self.recovery is not None:   # a failed search is searched again (track/recovery.py)
-                searched = pose
+            searched = pose
+            if smooth is not None and self.config.arm_restarts and not backward:
+                pose = restart_arms(self.config, cost, smooth, pose, self.bounds)
+            if self.recovery is not None and not backward:   # a failed search is searched again (recovery.py)
+                restarted = pose
                 pose, state, researches, suspect = self.recovery.search(
                     self, cost, pose, state, previous_pose, previous_state, generator, t,
                     self._frame_seconds(sequence, t))
-                if smooth is not None and pose is not searched:
+                if smooth is not None and pose is not restarted:
                     pose = polish(self.config, cost, smooth, pose, self.bounds)
+            if pose is not searched:
+                moved = joint_gap_mm(*self.model(torch.stack([pose, searched])).joints)
             evaluations = cost.evaluations + (smooth.evaluations if smooth is not None else 0)
         if pose is None:   # never seen yet: nothing to report but NaNs
             nan = torch.full((NUM_DOFS,), math.nan, dtype=self.dtype, device=self.device)
@@ -507,8 +487,8 @@ class Tracker(Initialiser):
         result = FrameResult(t, pose.detach(), joints.detach(), float(terms.total[0]), float(terms.edge[0]),
                              float(terms.silhouette[0]), float(terms.overlap[0]),
                              time.perf_counter() - t0, evaluations, lost, observe_seconds=observe_seconds,
-                             researches=researches, suspect=suspect)
-        if self.recovery is not None:
+                             researches=researches, suspect=suspect, moved_mm=moved)
+        if self.recovery is not None and not backward:
             self.recovery.accept(t, self._frame_seconds(sequence, t), result.pose, result.joints,
                                  result.cost, suspect or lost)
         return result, state
@@ -522,6 +502,17 @@ class Tracker(Initialiser):
         for r in written:
             self.recovery.accept(r.index, self._frame_seconds(sequence, r.index), r.pose.to(like),
                                  r.joints.to(like), r.cost, r.suspect or r.lost)
+
+    def _revise(self, sequence, revised, earlier, results, writer):
+        """``(earlier, results)`` with the frames of a backward re-track replaced, also in the
+        run folder and the failed-search check's history (as a resumed run would read them)."""
+        by = {r.index: r for r in revised}
+        earlier, results = ([by.get(r.index, r) for r in rs] for rs in (earlier, results))
+        if writer is not None:
+            writer.revise(revised)
+        if self.recovery is not None:
+            self._replay_recovery(sequence, earlier + results)
+        return earlier, results
 
     @staticmethod
     def _frame_seconds(sequence, t: int) -> float:
@@ -540,14 +531,15 @@ class Tracker(Initialiser):
             sequence: the sequence (masks or empty-scene plates needed for the foreground).
             frames: frame indices to track (default all), in order.
             writer: a :class:`~torchtrack.track.results.RunWriter` receiving each frame as soon
-                as it is found (and the optimiser state, for ``--resume``).
+                as it is found (and the optimiser state, for ``--resume``), and the frames that a
+                backward re-track (``config.backtrack``) revises, again.
             start_state: ``(previous_pose [31] or None, optimiser state or None)`` to resume from.
             progress: show a progress bar with the running error (or cost).
             perturb: optional ``perturb(t, pose [31]) -> pose [31]`` applied to frame t's estimate
                 before the next frame starts from it (recovery experiments); the reported result of
                 frame t is the unperturbed estimate.
         Returns:
-            list of :class:`FrameResult`.
+            list of :class:`FrameResult`, the revised ones in place of those they replaced.
         """
         from tqdm import tqdm
 
@@ -566,7 +558,8 @@ class Tracker(Initialiser):
         resumed = start_state is not None and writer is not None
         if self.recovery is not None and (start_state is None or resumed):   # else: a chunk of a longer run
             self._replay_recovery(sequence, writer.previous if resumed else [])
-        results = []
+        results, earlier = [], list(writer.previous) if resumed else []   # earlier: what a backtrack may revise
+        recent = {}           # without a store: the last frames' observations (for a backtrack)
         self._verbose = progress
         bar = tqdm(frames, desc="tracking", unit="frame", disable=not progress, leave=False)
         errors = []
@@ -574,6 +567,8 @@ class Tracker(Initialiser):
             t0 = time.perf_counter()
             observation = self._observation(sequence, t, store)
             observe_seconds = time.perf_counter() - t0
+            if store is None and self.config.backtrack.enabled:
+                recent = {**dict(list(recent.items())[-int(self.config.backtrack.frames):]), t: observation}
             result, state = self.track_frame(None, previous_pose, state, t, sequence, observation=observation,
                                              before_pose=history[-2] if len(history) >= 2 else None)
             result = replace(result, seconds=result.seconds + observe_seconds,
@@ -590,6 +585,14 @@ class Tracker(Initialiser):
             results.append(result)
             if writer is not None:
                 writer.write(result, (previous_pose, state))
+            if self.config.backtrack.enabled and result.moved_mm > self.config.backtrack.moved_mm:
+                revised = backtrack(self, sequence, earlier + results[:-1], result,
+                                    lambda i: recent[i] if i in recent else self._observation(sequence, i, store))
+                if revised:
+                    earlier, results = self._revise(sequence, revised, earlier, results, writer)
+                    errors = [r.error_mm for r in results if r.error_mm is not None]
+                    if len(history) == 2:
+                        history[0] = revised[0].pose
             if progress:
                 bar.set_postfix({"error_mm": f"{sum(errors) / len(errors):.1f}"} if errors
                                 else {"cost": f"{result.cost:.3f}"})
