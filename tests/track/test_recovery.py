@@ -1,4 +1,6 @@
 """Failed-search detection and re-search (torchtrack.track.recovery)."""
+from types import SimpleNamespace
+
 import pytest
 import torch
 
@@ -47,7 +49,7 @@ def test_prediction_re_search_recovers_a_failed_frame():
     assert rec.failed(float(cost(stuck[None])[0]), tracker.model(stuck[None]).joints[0], 3 / 30.0)
     pose, _, researches, suspect = rec.search(tracker, cost, stuck, None, b, None, torch.Generator(), 3, 3 / 30.0)
     assert torch.equal(pose, optimum) and researches == 1 and not suspect
-    assert rec.summary() == {"checked": 1, "triggered": 1, "recovered": 1}
+    assert rec.summary() == {"checked": 1, "triggered": 1, "recovered": 1, "restarted": 0}
 
 
 def test_good_frame_is_not_searched_again():
@@ -97,3 +99,38 @@ def test_settings_are_checked():
         RecoverySettings(cost_ratio=0.9)
     with pytest.raises(ValueError, match="accept_ratio"):
         RecoverySettings(cost_ratio=1.2, accept_ratio=1.3)
+
+
+def test_a_lost_track_is_searched_afresh_after_restart_after_costly_frames():
+    """Three frames in a row that stay costly after their re-searches: the third is searched afresh
+    (``Tracker.search_afresh``), kept where it costs less, and starts the check's history again;
+    with ``restart_after=0`` it is not."""
+    from torchtrack.track.costs import CountingCost
+    for after in (3, 0):
+        tracker, cost, rest, optimum, opt = _setup(RecoverySettings(enabled=True, restart_after=after))
+        asked = []
+        tracker.search_afresh = lambda observation, generator: (asked.append(observation) or (optimum.clone(), 123))
+        tracker.cost = lambda observation: cost
+        rec = tracker.recovery
+        _history(tracker, [optimum, optimum, optimum], cost)
+        stuck = rest.clone()
+        stuck[16] -= 0.5                                   # costly: 1.8 against the history's 1.0
+        tracker.optimiser = SimpleNamespace(run=lambda *args, **kwargs: (stuck.clone(), None))   # re-searches fail
+        found = []
+        for t in (3, 4, 5):
+            counting, starts = CountingCost(cost), rec.restarted
+            pose, state, researches, suspect = rec.search(tracker, counting, stuck, None, stuck, None,
+                                                          torch.Generator(), t, t / 30.0, observation=f"frame {t}")
+            fresh = rec.restarted > starts
+            found.append((pose, suspect, fresh, counting.evaluations))
+            rec.accept(t, t / 30.0, pose, tracker.model(pose[None]).joints[0], float(cost(pose[None])[0]), suspect,
+                       fresh=fresh)
+        if after:
+            assert asked == ["frame 5"] and rec.restarted == 1
+            assert [f[1] for f in found] == [True, True, False] and torch.equal(found[2][0], optimum)
+            assert found[2][3] >= 123                      # the fresh search's evaluations are counted
+            assert len(rec.history) == 1 and rec.losing == 0
+        else:
+            assert asked == [] and rec.restarted == 0 and all(f[1] for f in found) and rec.losing == 3
+    with pytest.raises(ValueError, match="restart_after"):
+        RecoverySettings(restart_after=-1)

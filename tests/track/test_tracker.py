@@ -228,6 +228,18 @@ def test_auto_init_restarts_keep_the_cheapest_run(brown, brown_observation, smal
         TrackerConfig(auto_restarts=0)
 
 
+def test_search_afresh_is_the_automatic_start_whatever_the_init(brown, brown_observation, small_init):
+    """``Tracker.search_afresh`` (a lost track's new start) runs ``init="auto"``'s search on the
+    frame also for a run started from the given pose: the same pose and evaluations."""
+    settings = dict(auto_headings=2, auto_keep=1, auto_descent_steps=2, seed=5, auto_restarts=1,
+                    init_searches=small_init.searches)
+    auto = reuse_observation(make_tracker(brown, pf(), init="auto", **settings), brown_observation)
+    (first,) = auto.track(brown)
+    given = make_tracker(brown, pf(), init="given", **settings)
+    pose, evaluations = given.search_afresh(brown_observation, given.generator(0))
+    assert torch.allclose(pose, first.pose, atol=1e-5) and evaluations == first.evaluations > 0
+
+
 def test_search_progress_figure(tmp_path):
     import json
 

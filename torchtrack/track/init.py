@@ -139,6 +139,16 @@ class Initialiser:
                       f"(world x, y); only poses facing within 120 degrees of it are kept")
         return self._auto(observation, location, bounds, generator, motion=motion)
 
+    def search_afresh(self, observation, generator):
+        """A later frame's pose found by the automatic start's search (``init="auto"``, whatever
+        ``config.init``; for a lost track): ``(pose [31], evaluations)``, ``(None, 0)`` where
+        nobody is found."""
+        location = self.locate(observation)
+        if not location.found:
+            return None, 0
+        start = self.start_pose(location)
+        return self._auto(observation, location, self._window_bounds(start[3:6]), generator)
+
     def _auto(self, observation, location, bounds, generator, motion=None):
         """Self-initialisation: headings, front/back flips, arm hypotheses, refinement.
 

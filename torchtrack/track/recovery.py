@@ -18,7 +18,7 @@ import torch
 
 from torchtrack.optim import Bounds
 
-__all__ = ["RecoverySettings", "Recovery"]
+__all__ = ["RecoverySettings", "Recovery", "frame_seconds"]
 
 
 @dataclass(frozen=True)
@@ -40,6 +40,12 @@ class RecoverySettings:
         widen: the spread and the window of the wider re-searches, times this.
         accept_ratio: a re-search stops early once the best cost is within this times the
             median (below ``cost_ratio``: the frame is then no longer suspect).
+        restart_after: where this many frames in a row cost more than ``cost_ratio`` times the
+            median even after their re-searches (the track is lost, not one search failed), the
+            last of them is searched afresh by the automatic start (``init="auto"``'s search,
+            whatever the run's ``init``; about 20 s at 640x480 on one thread), which replaces
+            the estimate where the likelihood prefers it; the check's history starts again
+            there. 0: never.
     """
 
     enabled: bool = True
@@ -49,17 +55,29 @@ class RecoverySettings:
     attempts: int = 2
     widen: float = 2.0
     accept_ratio: float = 1.1
+    restart_after: int = 3
 
     def __post_init__(self):
         if not self.cost_ratio > 1.0:
             raise ValueError(f"RecoverySettings: expected cost_ratio > 1, got {self.cost_ratio}")
         if int(self.history) < 2:
             raise ValueError(f"RecoverySettings: expected history >= 2, got {self.history}")
+        if int(self.restart_after) < 0:
+            raise ValueError(f"RecoverySettings: expected restart_after >= 0, got {self.restart_after}")
         if int(self.attempts) < 0 or self.max_joint_speed_mm_s < 0 or not self.widen >= 1.0:
             raise ValueError("RecoverySettings: expected attempts >= 0, max_joint_speed_mm_s >= 0 and "
                              f"widen >= 1, got {self.attempts}, {self.max_joint_speed_mm_s}, {self.widen}")
         if not 1.0 <= self.accept_ratio <= self.cost_ratio:
             raise ValueError(f"RecoverySettings: expected 1 <= accept_ratio <= cost_ratio, got {self.accept_ratio}")
+
+
+def frame_seconds(sequence, t: int) -> float:
+    """Frame ``t``'s time in the recording (s): its frame number over the rate (t / 30 where unknown)."""
+    fps = getattr(sequence, "fps", None)
+    numbers = getattr(sequence, "frame_numbers", None)
+    if not fps or numbers is None:
+        return float(t) / 30.0
+    return float(numbers[t]) / float(fps)
 
 
 @dataclass
@@ -78,16 +96,22 @@ class Recovery:
         settings: :class:`RecoverySettings`.
     Attributes:
         checked, triggered, recovered: frames checked, frames that failed the check, and of
-            those the frames whose re-search passed it (for reports).
+            those the frames whose re-search passed it (for reports); restarted: frames searched
+            afresh where the track was lost (``restart_after``) whose new start was kept.
+        losing: the last accepted frames in a row that cost more than ``cost_ratio`` times
+            the median before them (kept by :meth:`accept`, so a resumed run that replays its
+            written frames counts alike).
     """
 
     def __init__(self, settings: RecoverySettings):
         self.settings = settings
         self.history: list[_Accepted] = []
-        self.checked = self.triggered = self.recovered = 0
+        self.losing = 0
+        self.checked = self.triggered = self.recovered = self.restarted = 0
 
     def reset(self) -> None:
         self.history.clear()
+        self.losing = 0
 
     # ------------------------------------------------------------------ the test
     def _reference_cost(self) -> float | None:
@@ -127,7 +151,7 @@ class Recovery:
         return b.pose + (b.pose - a.pose) * (float(t - b.t) / float(max(b.t - a.t, 1)))
 
     def search(self, tracker, cost, pose, state, previous_pose, previous_state, generator, t: int,
-               seconds: float):
+               seconds: float, observation=None):
         """Check the estimate ``pose`` [31] of frame ``t`` and search again where it fails.
 
         Args:
@@ -135,6 +159,8 @@ class Recovery:
             cost: the frame's (counting) cost; pose, state: the optimiser's result.
             previous_pose, previous_state: what the search started from.
             generator: the frame's generator; seconds: the frame's time in the recording.
+            observation: the frame's observation, for the fresh start of a lost track (None:
+                none is tried).
         Returns:
             ``(pose, state, researches, suspect)``.
         """
@@ -171,17 +197,42 @@ class Recovery:
         suspect = self.failed(best_cost, joints, seconds)
         if not suspect:
             self.recovered += 1
+        elif self._losing(best_cost) and observation is not None:
+            return self._restart(tracker, cost, pose, state, researches, observation, generator, t)
         return pose, state, researches, suspect
 
+    def _losing(self, cost: float) -> bool:
+        """Whether a frame of ``cost`` would be the ``restart_after``-th costly frame in a row."""
+        ref, after = self._reference_cost(), int(self.settings.restart_after)
+        return after > 0 and ref is not None and cost > self.settings.cost_ratio * ref and self.losing + 1 >= after
+
+    def _restart(self, tracker, cost, pose, state, researches, observation, generator, t: int):
+        """The lost track's frame searched afresh (:meth:`~torchtrack.track.init.Initialiser.search_afresh`);
+        the new start replaces ``pose`` where the likelihood prefers it, and the history starts again."""
+        tracker._say(f"frame {t}: the track is lost ({self.losing + 1} costly frames in a row); searching afresh")
+        found, evaluations = tracker.search_afresh(observation, generator)
+        cost.evaluations += evaluations
+        if found is not None:
+            likelihood = tracker.cost(observation)
+            if float(likelihood(found[None])[0]) < float(likelihood(pose[None])[0]):
+                self.restarted += 1     # the frame's accept(fresh=True) starts the history again
+                return found, None, researches + 1, False
+        return pose, state, researches, True
+
     def accept(self, t: int, seconds: float, pose: torch.Tensor, joints: torch.Tensor, cost: float,
-               suspect: bool) -> None:
-        """Record frame ``t``'s reported estimate (a suspect one is not a reference)."""
-        if self.history and t <= self.history[-1].t:
-            self.reset()                 # a new run through the sequence
+               suspect: bool, fresh: bool = False) -> None:
+        """Record frame ``t``'s reported estimate (a suspect one is not a reference; a ``fresh``
+        one, a lost track's new start, is the first of a new history)."""
+        if fresh or (self.history and t <= self.history[-1].t):
+            self.reset()                 # a new start, or a new run through the sequence
+        ref = self._reference_cost()
+        costly = ref is not None and math.isfinite(cost) and cost > self.settings.cost_ratio * ref
+        self.losing = self.losing + 1 if costly else 0
         if suspect or not math.isfinite(cost):
             return
         self.history.append(_Accepted(t, seconds, pose.detach(), joints.detach(), cost))
         del self.history[: -max(int(self.settings.history), 2)]
 
     def summary(self) -> dict:
-        return {"checked": self.checked, "triggered": self.triggered, "recovered": self.recovered}
+        return {"checked": self.checked, "triggered": self.triggered, "recovered": self.recovered,
+                "restarted": self.restarted}

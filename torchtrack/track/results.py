@@ -6,8 +6,8 @@ Layout of a run folder:
 - ``frames.jsonl``: one JSON line per tracked frame, appended (and flushed) as soon as the
   frame is found: index, pose [31], joints [15][3] mm, cost, edge, silhouette, overlap,
   seconds, evaluations, lost, error_mm, observe_seconds (the part of seconds spent on the
-  observation), researches and suspect (the failed-search check), moved_mm and revised (the
-  backward re-track, which writes the frames it replaces again);
+  observation), researches, suspect and restarted (the failed-search check), moved_mm and
+  revised (the backward re-track, which writes the frames it replaces again);
 - ``checkpoint.pt``: the last frame's pose and optimiser state (for ``--resume``);
 - ``.lock``: held while a process writes the folder (:class:`RunLock`: an advisory ``fcntl``
   lock, the owner's pid and host inside); a second writer is refused;
@@ -75,6 +75,7 @@ class FrameResult:
     suspect: bool = False           # the estimate still failed that check after them
     moved_mm: float = 0.0           # how far (largest joint, mm) a restart or re-search moved the estimate
     revised: bool = False           # replaced by a backward re-track (torchtrack.track.backtrack)
+    restarted: bool = False         # a lost track's frame, searched afresh (RecoverySettings.restart_after)
 
 
 def _finite_or_none(v):

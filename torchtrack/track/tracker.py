@@ -28,7 +28,7 @@ from .costs import CountingCost, MotionPrior, pose_spread_of as _spread
 from .init import Initialiser, InitSearches
 from .observer import Observer
 from .locate import PersonLocation, locate_person
-from .recovery import Recovery, RecoverySettings
+from .recovery import Recovery, RecoverySettings, frame_seconds
 from .refine import polish, restart_arms
 from .results import FrameResult
 
@@ -430,7 +430,7 @@ class Tracker(Initialiser):
         fg_views = int(usable_views(observation, self.config).sum())
         lost = fg_views < self.config.lost_min_views
         evaluations = 0
-        researches, suspect, moved = 0, False, 0.0
+        researches, suspect, moved, fresh = 0, False, 0.0, False
         state = previous_state
         likelihood = None            # the frame's PoseCost, built once for the search and the result
         if lost:
@@ -468,11 +468,12 @@ class Tracker(Initialiser):
             if smooth is not None and self.config.arm_restarts and not backward:
                 pose = restart_arms(self.config, cost, smooth, pose, self.bounds)
             if self.recovery is not None and not backward:   # a failed search is searched again (recovery.py)
-                restarted = pose
+                before, starts = pose, self.recovery.restarted
                 pose, state, researches, suspect = self.recovery.search(
                     self, cost, pose, state, previous_pose, previous_state, generator, t,
-                    self._frame_seconds(sequence, t))
-                if smooth is not None and pose is not restarted:
+                    frame_seconds(sequence, t), observation=observation)
+                fresh = self.recovery.restarted > starts        # a lost track searched afresh
+                if smooth is not None and pose is not before:
                     pose = polish(self.config, cost, smooth, pose, self.bounds)
             if pose is not searched:
                 moved = joint_gap_mm(*self.model(torch.stack([pose, searched])).joints)
@@ -487,10 +488,10 @@ class Tracker(Initialiser):
         result = FrameResult(t, pose.detach(), joints.detach(), float(terms.total[0]), float(terms.edge[0]),
                              float(terms.silhouette[0]), float(terms.overlap[0]),
                              time.perf_counter() - t0, evaluations, lost, observe_seconds=observe_seconds,
-                             researches=researches, suspect=suspect, moved_mm=moved)
+                             researches=researches, suspect=suspect, moved_mm=moved, restarted=fresh)
         if self.recovery is not None and not backward:
-            self.recovery.accept(t, self._frame_seconds(sequence, t), result.pose, result.joints,
-                                 result.cost, suspect or lost)
+            self.recovery.accept(t, frame_seconds(sequence, t), result.pose, result.joints,
+                                 result.cost, suspect or lost, fresh=fresh)
         return result, state
 
     def _replay_recovery(self, sequence, written) -> None:
@@ -500,8 +501,8 @@ class Tracker(Initialiser):
         self.recovery.reset()
         like = self.bounds.lower                    # the tracker's device and dtype
         for r in written:
-            self.recovery.accept(r.index, self._frame_seconds(sequence, r.index), r.pose.to(like),
-                                 r.joints.to(like), r.cost, r.suspect or r.lost)
+            self.recovery.accept(r.index, frame_seconds(sequence, r.index), r.pose.to(like),
+                                 r.joints.to(like), r.cost, r.suspect or r.lost, fresh=r.restarted)
 
     def _revise(self, sequence, revised, earlier, results, writer):
         """``(earlier, results)`` with the frames of a backward re-track replaced, also in the
@@ -513,15 +514,6 @@ class Tracker(Initialiser):
         if self.recovery is not None:
             self._replay_recovery(sequence, earlier + results)
         return earlier, results
-
-    @staticmethod
-    def _frame_seconds(sequence, t: int) -> float:
-        """Frame ``t``'s time in the recording (s): its frame number over the rate (t where unknown)."""
-        fps = getattr(sequence, "fps", None)
-        numbers = getattr(sequence, "frame_numbers", None)
-        if not fps or numbers is None:
-            return float(t) / 30.0
-        return float(numbers[t]) / float(fps)
 
     def track(self, sequence, frames=None, *, writer=None, start_state=None, progress: bool = False,
               perturb=None):
