@@ -494,44 +494,62 @@ def golden_thrice(brown, tmp_path_factory):
     return load_sequence(out)
 
 
-def test_backtrack_revises_the_frames_before_a_restart_that_moved_an_arm(brown, golden_thrice, brown_observation,
-                                                                        tmp_path):
-    """A start with the left arm above the head, and a search that stays where it starts: frame 1's
-    one-arm restart brings the arm back (``moved_mm``), and the backward re-track replaces frame 0
-    (``revised``), in the results and in the run folder; with ``backtrack.enabled`` off frame 0
-    keeps the wrong arm, and a re-track that would cost more replaces nothing."""
+
+class _Stay:
+    """A search that stays where it starts (it never leaves the previous frame's basin)."""
+
+    def run(self, cost, mean, bounds, generator, spread=None, previous=None):
+        return mean.clone(), None
+
+
+def _arm_up_tracker(brown, brown_observation, searched_start: bool, **settings) -> Tracker:
+    """A tracker whose first frame has the left arm above the head: a start that was searched
+    (``searched_start``: 1 evaluation, as an automatic start that went wrong) or given."""
     from torchtrack.body.pose import LEFT_ARM_DOFS, with_arms
-    from torchtrack.track.backtrack import BacktrackSettings, backtrack
     from torchtrack.track.recovery import RecoverySettings
-    from torchtrack.track.results import RunWriter
     truth = brown.initial_pose.to(torch.float32)
     start = truth.clone()
     start[list(LEFT_ARM_DOFS)] = with_arms(truth[None], "up")[0][list(LEFT_ARM_DOFS)]
 
-    class Stay:
-        def run(self, cost, mean, bounds, generator, spread=None, previous=None):
-            return mean.clone(), None
+    class SearchedStart(Tracker):
+        def initialise(self, observation, location, generator, sequence=None, t=0):
+            return start.clone(), 1
 
+    config = TrackerConfig(init="given", arm_restarts=("down", "bent", "side"),
+                           recovery=RecoverySettings(enabled=False), **settings)
+    model = BodyModel(brown.body_shape).to(dtype=torch.float32)
+    kind = SearchedStart if searched_start else Tracker
+    return reuse_observation(kind(model, brown.cameras, _Stay(), config=config, initial_pose=start), brown_observation)
+
+
+def test_backtrack_revises_the_frames_before_a_restart_that_moved_an_arm(brown, golden_thrice, brown_observation,
+                                                                        tmp_path):
+    """A first frame with the left arm above the head, and a search that stays where it starts:
+    frame 1's one-arm restart brings the arm back (``moved_mm``), and the backward re-track
+    replaces frame 0 (``revised``), in the results and in the run folder; with
+    ``backtrack.enabled`` off frame 0 keeps the wrong arm; a given start is never replaced, and a
+    re-track that would cost more replaces nothing."""
+    from torchtrack.track.backtrack import BacktrackSettings, backtrack
+    from torchtrack.track.results import RunWriter
+    truth = brown.initial_pose.to(torch.float32)
     found = {}
-    for enabled in (False, True):
-        model = BodyModel(brown.body_shape).to(dtype=torch.float32)
-        config = TrackerConfig(init="given", arm_restarts=("down", "bent", "side"), recovery=RecoverySettings(enabled=False),
-                               backtrack=BacktrackSettings(enabled=enabled))
-        tracker = reuse_observation(Tracker(model, brown.cameras, Stay(), config=config, initial_pose=start),
-                                    brown_observation)
-        writer = RunWriter(tmp_path / f"run_{enabled}", {"enabled": enabled})
+    for name, searched, enabled in (("off", True, False), ("on", True, True), ("given", False, True)):
+        tracker = _arm_up_tracker(brown, brown_observation, searched, backtrack=BacktrackSettings(enabled=enabled))
+        writer = RunWriter(tmp_path / name, {"run": name})
         results = tracker.track(golden_thrice, [0, 1, 2], writer=writer)
         writer.close()
-        wrist = [float((r.joints - model(truth[None]).joints[0]).norm(dim=-1)[5]) for r in results]
-        found[enabled] = (results, wrist, (tmp_path / f"run_{enabled}" / "frames.jsonl").read_text())
+        wrist = [float((r.joints - tracker.model(truth[None]).joints[0]).norm(dim=-1)[5]) for r in results]
+        found[name] = (results, wrist, (tmp_path / name / "frames.jsonl").read_text())
         assert results[1].moved_mm > 100.0 and wrist[1] < 40.0      # the restart brought the arm back
-    (off, wrist_off, _), (on, wrist_on, text) = found[False], found[True]
+    (off, wrist_off, _), (on, wrist_on, text) = found["off"], found["on"]
     assert wrist_off[0] > 150.0 and not off[0].revised
     assert wrist_on[0] < 40.0 and on[0].revised and on[0].cost < off[0].cost
     assert not on[1].revised and not on[2].revised
     written = [json.loads(line) for line in text.splitlines()]
     assert [w["index"] for w in written] == [0, 1, 2] and written[0]["revised"] and not written[1]["revised"]
     assert written[0]["pose"] == pytest.approx(on[0].pose.double().tolist(), abs=1e-6)
+    given, wrist_given, _ = found["given"]
+    assert wrist_given[0] > 150.0 and not any(r.revised for r in given)
 
     # the forward frame 0 with a cost below any re-track's: nothing is replaced
     cheap = replace(off[0], cost=-1.0)
@@ -543,31 +561,16 @@ def test_backtrack_revises_the_frames_before_a_restart_that_moved_an_arm(brown, 
 def test_backtrack_after_a_resume_revises_the_frames_written_before_it(brown, golden_thrice, brown_observation,
                                                                      tmp_path):
     """A run stopped after frame 0 and resumed revises frame 0 as the uninterrupted run does."""
-    from torchtrack.body.pose import LEFT_ARM_DOFS, with_arms
-    from torchtrack.track.recovery import RecoverySettings
     from torchtrack.track.results import RunWriter
-    truth = brown.initial_pose.to(torch.float32)
-    start = truth.clone()
-    start[list(LEFT_ARM_DOFS)] = with_arms(truth[None], "up")[0][list(LEFT_ARM_DOFS)]
-
-    class Stay:
-        def run(self, cost, mean, bounds, generator, spread=None, previous=None):
-            return mean.clone(), None
-
-    def tracker():
-        config = TrackerConfig(init="given", arm_restarts=("down", "side"), recovery=RecoverySettings(enabled=False))
-        model = BodyModel(brown.body_shape).to(dtype=torch.float32)
-        return reuse_observation(Tracker(model, brown.cameras, Stay(), config=config, initial_pose=start),
-                                 brown_observation)
-
     whole = RunWriter(tmp_path / "whole", {"run": 1})
-    tracker().track(golden_thrice, [0, 1, 2], writer=whole)
+    _arm_up_tracker(brown, brown_observation, True).track(golden_thrice, [0, 1, 2], writer=whole)
     whole.close()
     first = RunWriter(tmp_path / "parts", {"run": 1})
-    tracker().track(golden_thrice, [0], writer=first)
+    _arm_up_tracker(brown, brown_observation, True).track(golden_thrice, [0], writer=first)
     first.close()
     again = RunWriter(tmp_path / "parts", {"run": 1}, resume=True)
-    tracker().track(golden_thrice, [1, 2], writer=again, start_state=again.start_state())
+    _arm_up_tracker(brown, brown_observation, True).track(golden_thrice, [1, 2], writer=again,
+                                                          start_state=again.start_state())
     again.close()
     read = [[json.loads(line) for line in (tmp_path / name / "frames.jsonl").read_text().splitlines()]
             for name in ("whole", "parts")]

@@ -8,7 +8,9 @@ again, backwards, each from the frame after it (its search and polish, without t
 and the failed-search check: one continuous track from the corrected pose), until the two
 tracks meet (every joint within ``merge_mm``) or ``frames`` frames back, and keeps the backward
 track where its summed cost over those frames is lower. Costs compared are the likelihood's
-exact ones (:attr:`~torchtrack.track.FrameResult.cost`).
+exact ones (:attr:`~torchtrack.track.FrameResult.cost`). A start that was given, not searched
+(``init="given"`` or ``keypoints:``, no evaluations), is never replaced: a backward track that
+reaches it without meeting it is not kept.
 
 The settings are :class:`BacktrackSettings` (``TrackerConfig.backtrack``); the tracker calls
 :func:`backtrack` from :meth:`~torchtrack.track.Tracker.track`.
@@ -81,6 +83,8 @@ def backtrack(tracker, sequence, done: list, result, observation_of) -> list:
                                    observation=observation_of(r.index), before_pose=before, backward=True)
         if joint_gap_mm(b.joints, r.joints) < float(settings.merge_mm):
             break                                 # the tracks met: this frame and those before stay
+        if r.evaluations == 0:                    # a given start (init given, keypoints:) not met
+            return []
         forward.append(r)
         backward.append(b)
         following.append(b.pose)

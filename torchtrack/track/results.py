@@ -54,7 +54,7 @@ class FrameResult:
         pose: [31] estimate (framework order); joints: [15, 3] mm.
         cost, edge, silhouette, overlap: the likelihood's terms at the estimate.
         seconds: wall time of the frame (its observation included); evaluations: cost
-            evaluations spent.
+            evaluations spent (0: a lost frame, or a start that was given, not searched).
         lost: True when the person was not seen (pose kept from the previous frame).
         error_mm: mean joint error against the ground truth, or None.
     """
