@@ -10,7 +10,7 @@ unseen) at ``--rate`` under ``--root``, as ``scripts/make_benchmark.py --split .
 --out ROOT`` built them. For every sequence (a folder of ``scripts/make_benchmark.py``): the mean, median and per-joint
 joint error (mm), the frames more than 2x the sequence's median error (frames marked lost or
 suspect apart), the re-searches of ``tracker.recovery``, the frames the backward re-track
-(``tracker.backtrack``) revised and, for every frame, the estimate's
+(``tracker.backtrack``) revised, those a lost track's fresh start replaced and, for every frame, the estimate's
 cost against the truth's (the oracle pose, ``ground_truth/oracle_poses.npy``, under the same
 likelihood): where a frame is off by more than 60 mm and its estimate costs less than the
 truth, the likelihood prefers the wrong pose (its fault); where it costs more, the search did
@@ -71,7 +71,8 @@ def track_one(seq_dir: Path, cfg, observations: Path | None, threads: int) -> di
         rows.append({"t": t, "error_mm": float(err.mean()), "joint_mm": [round(float(e), 1) for e in err],
                      "cost": r.cost, "truth_cost": float(truth.total[0]), "truth_valid": bool(truth.valid[0]),
                      "terms": parts(mine), "truth_terms": parts(truth),
-                     "researches": r.researches, "suspect": r.suspect, "lost": r.lost, "revised": r.revised})
+                     "researches": r.researches, "suspect": r.suspect, "lost": r.lost, "revised": r.revised,
+                     "restarted": r.restarted})
     errors = np.array([x["error_mm"] for x in rows])
     joint = np.array([x["joint_mm"] for x in rows])
     flagged = np.array([x["suspect"] or x["lost"] for x in rows])
@@ -85,6 +86,7 @@ def track_one(seq_dir: Path, cfg, observations: Path | None, threads: int) -> di
         "spikes_over_2x_median": spikes, "flagged": int(flagged.sum()),
         "researched_frames": int(sum(x["researches"] > 0 for x in rows)),
         "revised_frames": int(sum(x["revised"] for x in rows)),
+        "restarted_frames": [x["t"] for x in rows if x["restarted"]],
         "truth_invalid_frames": int(sum(not x["truth_valid"] for x in rows)),
         "bad_frames": len(bad),
         "bad_likelihood_fault": int(sum(x["cost"] <= x["truth_cost"] for x in bad)),
@@ -140,7 +142,8 @@ def main(argv=None) -> int:
         j = res["per_joint_mm"]
         print(f"{res['sequence']}: mean {res['mean_mm']:.1f} mm, median {res['median_mm']:.1f}, max "
               f"{res['max_mm']:.1f}, first {res['first_mm']:.1f}; >2x median {res['spikes_over_2x_median']}; "
-              f"re-searched {res['researched_frames']}, flagged {res['flagged']}, revised {res['revised_frames']}; truth invalid "
+              f"re-searched {res['researched_frames']}, flagged {res['flagged']}, revised {res['revised_frames']}, "
+              f"started afresh {res['restarted_frames']}; truth invalid "
               f"{res['truth_invalid_frames']}; >60 mm frames {res['bad_frames']} (likelihood "
               f"{res['bad_likelihood_fault']}, search {res['bad_search_fault']}); wrists "
               f"{j['l_wrist']:.0f}/{j['r_wrist']:.0f}, elbows {j['l_elbow']:.0f}/{j['r_elbow']:.0f}; "
