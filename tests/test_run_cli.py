@@ -93,6 +93,8 @@ def test_run_folder(full_run, walk):
     assert summary["frames"] == 3 and summary["lost_frames"] == 0
     assert summary["researched_frames"] == sum(f["researches"] > 0 for f in frames)
     assert summary["suspect_frames"] == sum(f["suspect"] for f in frames)
+    assert summary["revised_frames"] == sum(f["revised"] for f in frames)
+    assert summary["restarted_frames"] == sum(f["restarted"] for f in frames)
     assert summary["mean_error_mm"] == pytest.approx(np.mean([f["error_mm"] for f in frames]))
     assert summary["mean_error_mm"] < 200.0         # a tracked walk, not a lost one
     assert summary["algo"] == "pf" and summary["device"] == "cpu"

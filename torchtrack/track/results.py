@@ -453,6 +453,8 @@ class RunWriter:
             "lost_frames": sum(r.lost for r in results),
             "researched_frames": sum(r.researches > 0 for r in results),   # tracker.recovery re-searched
             "suspect_frames": sum(r.suspect for r in results),             # and still failed its check
+            "restarted_frames": sum(r.restarted for r in results),         # a lost track started afresh
+            "revised_frames": sum(r.revised for r in results),             # replaced by a backward re-track
             "mean_error_mm": float(np.mean(errors)) if errors else None,
             "std_error_mm": float(np.std(errors)) if errors else None,
             "mean_overlap": float(np.mean([r.overlap for r in tracked])) if tracked else None,
