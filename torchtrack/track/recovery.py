@@ -201,10 +201,15 @@ class Recovery:
             return self._restart(tracker, cost, pose, state, researches, observation, generator, t)
         return pose, state, researches, suspect
 
+    def _costly(self, cost: float) -> bool:
+        """Whether ``cost`` exceeds ``cost_ratio`` times the accepted frames' median."""
+        ref = self._reference_cost()
+        return ref is not None and math.isfinite(cost) and cost > self.settings.cost_ratio * ref
+
     def _losing(self, cost: float) -> bool:
         """Whether a frame of ``cost`` would be the ``restart_after``-th costly frame in a row."""
-        ref, after = self._reference_cost(), int(self.settings.restart_after)
-        return after > 0 and ref is not None and cost > self.settings.cost_ratio * ref and self.losing + 1 >= after
+        after = int(self.settings.restart_after)
+        return after > 0 and self._costly(cost) and self.losing + 1 >= after
 
     def _restart(self, tracker, cost, pose, state, researches, observation, generator, t: int):
         """The lost track's frame searched afresh (:meth:`~torchtrack.track.init.Initialiser.search_afresh`);
@@ -225,9 +230,7 @@ class Recovery:
         one, a lost track's new start, is the first of a new history)."""
         if fresh or (self.history and t <= self.history[-1].t):
             self.reset()                 # a new start, or a new run through the sequence
-        ref = self._reference_cost()
-        costly = ref is not None and math.isfinite(cost) and cost > self.settings.cost_ratio * ref
-        self.losing = self.losing + 1 if costly else 0
+        self.losing = self.losing + 1 if self._costly(cost) else 0
         if suspect or not math.isfinite(cost):
             return
         self.history.append(_Accepted(t, seconds, pose.detach(), joints.detach(), cost))
