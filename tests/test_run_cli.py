@@ -327,10 +327,11 @@ def test_prediction_is_the_damped_step_within_the_limits(walk):
         TrackerConfig(predict=-1)
 
 
-#: The demo's mean joint error on its 3-frame 160x120 render with the two-way term off, mm.
+#: The demo's mean joint error on its 3-frame 160x120 render with the two-way term off (and so the
+#: framework's hard geometry test, which the soft one needs the two-way term to replace), mm.
 #: Regenerate (the full digits are ``summary.mean_error_mm`` in OUT/metrics.json):
 #:     python -m torchtrack.run --set demo.frames=3 --set "demo.size=[160,120]" \
-#:         --set likelihood.bidirectional_weight=0 --out /tmp/pin
+#:         --set likelihood.bidirectional_weight=0 --set likelihood.invalid_mode=hard --out /tmp/pin
 #: The two-way silhouette term is off because its inner loop takes the widest vector code the
 #: CPU has, with fused multiply-adds (torchtrack.likelihood.op), so its rounding, and through
 #: the search the whole track, can differ between CPUs with and without AVX-512. Without it the
@@ -349,7 +350,7 @@ def test_demo_result_is_pinned(walk, tmp_path):
     20-plate background model) on the fixed 3-frame render: the error the code produces."""
     out = tmp_path / "pinned"
     argv = [*DEMO, "--set", f"demo.cache={walk.parent}", "--set", "likelihood.bidirectional_weight=0",
-            "--set", "overlays=0", "--overlay-video", "off", "--device", "cpu", "--quiet", "--out", str(out)]
+            "--set", "likelihood.invalid_mode=hard", "--set", "overlays=0", "--overlay-video", "off", "--device", "cpu", "--quiet", "--out", str(out)]
     with contextlib.redirect_stderr(io.StringIO()), contextlib.redirect_stdout(io.StringIO()):
         assert run_module.main(argv) == 0
     summary = json.loads((out / "metrics.json").read_text())["summary"]

@@ -159,10 +159,10 @@ def budget(setup: str, algo: str, scale: float = 1.0, hpso_passes: int = 1) -> d
 
 #: What the sweep changes from the tracker's defaults, before its own ``settings``: the paper's
 #: method, so the tables stay comparable with it: no failed-search re-search, no gradient polish
-#: of each frame's estimate (nor its one-arm restarts), no backward re-track, and the
-#: framework's per-pixel shadow test without the multi-view floor check.
+#: of each frame's estimate (nor its one-arm restarts), no backward re-track, the framework's
+#: per-pixel shadow test without the multi-view floor check, and its hard geometry test.
 PAPER_METHOD = ("tracker.recovery.enabled=false", "tracker.descent_steps=0", "tracker.backtrack.enabled=false",
-                "observe.shadow_floor=false")
+                "observe.shadow_floor=false", "likelihood.invalid_mode=hard")
 
 
 def rate_label(fps: float, step: int) -> int:

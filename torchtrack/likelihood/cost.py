@@ -188,8 +188,8 @@ class PoseCost(nn.Module):
             among rejected particles, which helps a search that starts inside them).
         invalid_penalty: added to the cost of rejected poses (10, the cost is <= 2);
             with ``invalid_mode="soft"`` the weight of the soft penalty.
-        invalid_mode: ``"hard"`` (default, the framework's test: every failing pose gets
-            ``invalid_penalty``) or ``"soft"``: a penalty on how deep the tested pairs
+        invalid_mode: ``"hard"`` (the framework's test: every failing pose gets
+            ``invalid_penalty``) or ``"soft"`` (the default): a penalty on how deep the tested pairs
             interpenetrate (:func:`~torchtrack.body.geometry.penetration_depth`, d mm a pair),
             ``invalid_penalty * sum((max(d - invalid_tolerance_mm, 0) / invalid_scale_mm)^2)``.
             The framework's sphere test uses each cone's largest radius, so real poses fail it:

@@ -42,9 +42,10 @@ class LikelihoodSettings:
         reject_invalid: apply the framework's geometry test (forearms against the torso, shins
             against each other).
         invalid_penalty: added to the cost of a pose failing that test (the cost is <= 2).
-        invalid_mode: ``"hard"`` (the framework's test) or ``"soft"`` (a penalty on the
-            penetration depth); hard by default, as the soft mode lets a forearm sink into the
-            torso.
+        invalid_mode: ``"soft"`` (a penalty on the penetration depth, so that real poses, whose
+            limbs touch, stay reachable) or ``"hard"`` (the framework's test: a flat penalty on
+            every failing pose). Soft needs the two-way term: without it a forearm can sink
+            into the torso at no cost, so :data:`FRAMEWORK_LIKELIHOOD` keeps the hard test.
         invalid_tolerance_mm, invalid_scale_mm: penetration the soft mode tolerates, and its scale.
         bidirectional_weight: weight of the two-way silhouette term (0: the framework's one-way
             likelihood); it charges the foreground the model leaves uncovered.
@@ -60,7 +61,7 @@ class LikelihoodSettings:
     lookup: str = "nearest"
     reject_invalid: bool = True
     invalid_penalty: float = 10.0
-    invalid_mode: str = "hard"
+    invalid_mode: str = "soft"
     invalid_tolerance_mm: float = 50.0
     invalid_scale_mm: float = 20.0
     bidirectional_weight: float = 3.0
@@ -75,5 +76,5 @@ class LikelihoodSettings:
             "coverage_points", "render_tau", "limit_weight")}, where="")
 
 
-#: The framework's likelihood exactly: its steps, lookup and geometry test, no two-way term.
-FRAMEWORK_LIKELIHOOD = LikelihoodSettings(bidirectional_weight=0.0)
+#: The framework's likelihood exactly: its steps, lookup and hard geometry test, no two-way term.
+FRAMEWORK_LIKELIHOOD = LikelihoodSettings(bidirectional_weight=0.0, invalid_mode="hard")
