@@ -136,7 +136,7 @@ def main() -> None:
     p.add_argument("--only", choices=("utrecht4", "pose2sim_multi"))
     p.add_argument("--frames", type=int, default=20, help="frames measured per data set")
     p.add_argument("--scale", type=float, default=0.25, help="pose2sim_multi image scale")
-    p.add_argument("--method", default="median", help="plate statistic: median|mode")
+    p.add_argument("--method", default=PlateSettings.method, help="plate statistic: mode (the default) | median")
     p.add_argument("--threads", type=int, default=2)
     args = p.parse_args()
     torch.set_num_threads(args.threads)

@@ -4,7 +4,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from torchtrack.observe.plate import PlateSettings, RecordingBackground, estimate_plate, fill_unknown
+from torchtrack.observe.plate import PlateSettings, RecordingBackground, estimate_plate, fill_unknown, static_noise
 
 
 def _scene(T=12, H=24, W=32, seed=0):
@@ -140,3 +140,35 @@ def test_operator_test_equals_the_torch_reference(shadows, channels):
     if shadows and channels == 3:
         plain = model.with_settings(shadows=False).foreground_raw(images)
         assert float(want[0].float().mean()) < 0.05 < float(plain[0].float().mean())   # the darker copy: shadow
+
+
+def test_mode_finds_the_background_a_moving_person_covers_most_of_the_time():
+    """A person who stays on one spot covers a patch in 70 % of the samples, showing a different
+    colour each time (their limbs and shading move): the median keeps a ghost of them, the mode
+    the background, which repeats the same colour whenever it shows."""
+    g = torch.Generator().manual_seed(1)
+    T = 30
+    background = torch.tensor([0.55, 0.45, 0.40])
+    frames = background[None, None, :, None, None].repeat(T, 1, 1, 16, 16)
+    frames += 0.002 * torch.randn(frames.shape, generator=g)
+    covered = torch.rand(T, generator=g) < 0.7
+    person = 0.3 + 0.5 * torch.rand(T, 3, generator=g)               # skin and cloth under changing light
+    frames[covered, 0, :, 4:8, 4:8] = person[covered][:, :, None, None].expand(-1, -1, 4, 4)
+    assert int(covered.sum()) > T // 2
+    mode, _, _, activity = estimate_plate(frames, method="mode")
+    median, _, _, _ = estimate_plate(frames, method="median")
+    assert float((mode[0] - background[:, None, None]).abs().max()) < 0.01
+    assert float((median[0, :, 4:8, 4:8] - background[:, None, None]).abs().amax(0).min()) > 0.02
+    assert float(activity[0, 0, 4:8, 4:8].min()) > 0.5                # ambiguous: someone moved there
+    assert float(activity[0, 0, 10:].max()) == 0.0
+
+
+def test_static_noise_widens_the_mode_on_a_noisy_video():
+    g = torch.Generator().manual_seed(2)
+    T = 20
+    frames = (0.5 + 0.02 * torch.randn(T, 1, 3, 16, 16, generator=g)).clamp(0, 1)
+    assert static_noise(frames) == pytest.approx(0.02, rel=0.25)
+    assert static_noise((frames * 255).round().to(torch.uint8)) == pytest.approx(0.02, rel=0.25)
+    plate, _, _, activity = estimate_plate(frames, method="mode")
+    assert float((plate - 0.5).abs().max()) < 0.03
+    assert float(activity.mean()) < 0.05           # the noise is not taken for someone moving

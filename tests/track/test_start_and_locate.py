@@ -109,24 +109,27 @@ def test_keypoints_of_the_real_reference():
 
 def test_hull_stature_is_the_tallest_hull_over_the_first_second():
     """Up to 8 frames spread over the first second; the tallest hull plus one voxel; frames
-    where nobody is found are left out, and none found gives None."""
+    where nobody is found are left out, and none found gives None. After the first hull found,
+    each frame's is the one nearest that person (as in tracking), not the wide first search's."""
     from types import SimpleNamespace
 
     from torchtrack.track.api import hull_stature
-    heights = {0: 1500.0, 4: 1620.0, 8: 1580.0}
-    asked = []
+    heights = {1: 1500.0, 4: 1620.0, 8: 1580.0}
+    asked, near = [], []
 
     class FakeTracker:
         def observation(self, sequence, t):
             asked.append(t)
             return t
 
-        def locate(self, t):
+        def locate(self, t, near_person=None):
+            near.append(near_person)
             h = heights.get(t)
-            return SimpleNamespace(found=h is not None, top=(h or 0.0), bottom=0.0)
+            return SimpleNamespace(found=h is not None, top=(h or 0.0), bottom=0.0, centre=f"centre {t}")
 
     seq = type("Seq", (), {"fps": 10.0, "__len__": lambda self: 100})()
     stature, seen = hull_stature(FakeTracker(), seq)
     assert asked == [0, 1, 3, 4, 5, 6, 8, 9] and seen == 2 + 1 and stature == 1620.0 + 50.0
+    assert near == [None, None] + ["centre 1"] * 6
     heights.clear()
     assert hull_stature(FakeTracker(), seq) == (None, 0)

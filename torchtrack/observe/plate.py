@@ -3,8 +3,14 @@
 Ordinary recordings have no frame of the empty room. The background is then the robust
 per-pixel statistic of many frames of the recording (:func:`estimate_plate`): the median colour
 over frames sampled evenly across it, and the median absolute deviation as the pixel's noise.
-A person who keeps moving is absent from most samples of a pixel and vanishes from the median; a
-bystander who stands still stays in it, and so is background, as they should be.
+By default the statistic is the per-pixel **mode** (:func:`estimate_plate`): the largest group of
+samples that agree within a couple of grey levels. A static background repeats the same colour
+(up to the video's noise) in every sample in which it shows, while a person who moves over a
+pixel shows a different patch of skin or cloth, under different shading, in each sample: so the
+background wins the vote even where the person covers the pixel in most samples (a person who
+stays on one spot but moves their limbs), where the median would keep a ghost of them. A
+bystander who stands still repeats the same colour too, stays in the plate, and so is
+background, as they should be.
 
 A person who stays in one place (a balance task on a platform) would stay in the median as a
 ghost, and the foreground would become "person now XOR ghost". Every sample can therefore be
@@ -28,7 +34,7 @@ import torch.nn.functional as F
 from torchtrack import native
 from torchtrack.observe.morphology import clean_mask
 
-__all__ = ["PlateSettings", "RecordingBackground", "estimate_plate", "fill_unknown"]
+__all__ = ["PlateSettings", "RecordingBackground", "estimate_plate", "fill_unknown", "static_noise"]
 
 
 @dataclass(frozen=True)
@@ -39,7 +45,12 @@ class PlateSettings:
         samples: frames sampled evenly over the recording.
         memory_mb: at most this much memory for the samples (uint8): at full resolution fewer
             frames are sampled (4 x 1088x1920 views: 42 frames a GiB).
-        method, tolerance: the per-pixel statistic (see :func:`estimate_plate`).
+        method, tolerance: the per-pixel statistic (see :func:`estimate_plate`): ``"mode"``
+            groups samples within ``tolerance`` per channel (2 grey levels: static pixels of
+            a compressed video repeat to within 1), widened to twice the video's own noise
+            where that is larger (:func:`static_noise`); ``"median"``: the per-channel median.
+        spread: the window (3 x ``spread``) within which samples count as the plate's own noise,
+            beyond which as someone passing (the noise and activity of :func:`estimate_plate`).
         min_known: share of the samples in which a pixel must be uncovered (not excluded) for
             its plate value to be its own median; other pixels are filled from around them.
         threshold: foreground where ``|image - plate|`` exceeds this many noise levels in some
@@ -63,8 +74,9 @@ class PlateSettings:
 
     samples: int = 60
     memory_mb: int = 1024
-    method: str = "median"
-    tolerance: float = 10.0 / 255.0
+    method: str = "mode"
+    tolerance: float = 2.0 / 255.0
+    spread: float = 10.0 / 255.0
     min_known: float = 0.15
     threshold: float = 4.0
     noise_floor: float = 6.0 / 255.0
@@ -85,6 +97,8 @@ class PlateSettings:
             raise ValueError(f"PlateSettings.memory_mb: expected > 0, got {self.memory_mb}")
         if int(self.samples) < 3:
             raise ValueError(f"PlateSettings.samples: expected >= 3, got {self.samples}")
+        if not (self.tolerance > 0 and self.spread > 0):
+            raise ValueError(f"PlateSettings: expected tolerance > 0 and spread > 0, got {self.tolerance}, {self.spread}")
         if not 0.0 < self.min_known <= 1.0:
             raise ValueError(f"PlateSettings.min_known: expected in (0, 1], got {self.min_known}")
         if not (self.threshold > 0 and 0 < self.noise_floor <= self.noise_ceiling):
@@ -127,8 +141,10 @@ def _mode_block(block: torch.Tensor, valid: torch.Tensor, tolerance: float) -> t
     Returns:
         [V, C, h, W] (NaN where no sample is valid).
     """
-    near = ((block[:, None] - block[None]).abs().amax(3, keepdim=True) <= tolerance)   # [T, T, V, 1, h, W]
-    near = near & valid[:, None] & valid[None]
+    near = valid[:, None] & valid[None]                                              # [T, T, V, 1, h, W]
+    for c in range(block.shape[2]):     # a channel at a time: [T, T, V, 1, h, W] floats at most
+        channel = block[:, :, c:c + 1]
+        near &= (channel[:, None] - channel[None]).abs() <= tolerance
     support = near.sum(1)                                                            # [T, V, 1, h, W]
     best = support.argmax(0, keepdim=True)                                           # [1, V, 1, h, W]
     members = near.gather(0, best[None].expand(1, *near.shape[1:]))[0]              # [T, V, 1, h, W]
@@ -137,8 +153,32 @@ def _mode_block(block: torch.Tensor, valid: torch.Tensor, tolerance: float) -> t
     return (block.nan_to_num() * w).sum(0) / total.where(total > 0, torch.full_like(total, float("nan")))
 
 
+def static_noise(frames, pixels: int = 65536) -> float:
+    """The noise level of a recording's static pixels, intensity scale [0, 1].
+
+    The median over pixels and channels of the per-pixel median absolute change between
+    consecutive samples, divided by 0.954 (that median of the difference of two draws of a normal
+    of deviation sigma is 0.954 sigma): most pixels show the static background, so moving people
+    do not enter it.
+
+    Args:
+        frames: [T, V, C, H, W] float images in [0, 1] (or uint8), T >= 2.
+        pixels: at most this many pixels (evenly strided) enter the estimate.
+    """
+    T = frames.shape[0]
+    if T < 2:
+        return 0.0
+    flat = frames.reshape(T, -1)
+    step = max(1, flat.shape[1] // pixels)
+    sample = flat[:, ::step].to(torch.float32)
+    if not frames.is_floating_point():
+        sample = sample / 255.0
+    change = (sample[1:] - sample[:-1]).abs().median(0).values
+    return float(change.median()) / 0.954
+
+
 def estimate_plate(frames, exclude=None, min_known: float = 0.15, rows: int = 16,
-                   method: str = "median", tolerance: float = 10.0 / 255.0):
+                   method: str = "mode", tolerance: float = 2.0 / 255.0, spread: float = 10.0 / 255.0):
     """Per-pixel background colour and noise of a recording's frames.
 
     Args:
@@ -146,18 +186,24 @@ def estimate_plate(frames, exclude=None, min_known: float = 0.15, rows: int = 16
         exclude: [T, V, 1, H, W] bool, True where a sample is not background (the person), or
             None.
         min_known: share of the T samples a pixel needs uncovered to keep its own estimate.
-        rows: image rows processed at once (memory grows with T^2 x V x rows x W for ``mode``).
+        rows: image rows processed at once (fewer for ``mode``, so that its T^2 x V x rows x W
+            comparison stays within 64 MB).
         method: ``"mode"``: the mean of the largest group of mutually similar samples (within
             ``tolerance`` per channel of one of them), which finds the background where it shows
             in fewer than half the samples, as long as whatever covers it varies (a person's
             skin, clothes and limbs passing); ``"median"``: the per-channel median.
-        tolerance: the group's half-width for ``mode`` (intensity scale).
+        tolerance: the group's half-width for ``mode`` (intensity scale); where the frames'
+            :func:`static_noise` is larger than half of it, twice that noise instead.
+        spread: samples within 3 x ``spread`` of the estimate are the background's own noise
+            (flicker, compression, texture under a shaking camera); farther ones are something
+            passing. Wider than ``tolerance``: the group finds the background's colour, this
+            window measures its noise and the activity.
     Returns:
         ``(plate [V, C, H, W], noise [V, 1, H, W], known [V, 1, H, W] bool, activity [V, 1, H, W])``:
         the estimate, the noise (1.4826 x the median absolute deviation from it over the samples
-        that agree with it within 3 x ``tolerance``, largest over channels), where the pixel had
+        that agree with it within 3 x ``spread``, largest over channels), where the pixel had
         enough uncovered samples (elsewhere ``plate`` and ``noise`` are filled from around), and
-        the share of its samples that differ from the estimate by more than 3 x ``tolerance``
+        the share of its samples that differ from the estimate by more than 3 x ``spread``
         (something moved there).
     """
     if frames.dim() != 5:
@@ -168,11 +214,16 @@ def estimate_plate(frames, exclude=None, min_known: float = 0.15, rows: int = 16
     if exclude is not None and tuple(exclude.shape) != (T, V, 1, H, W):
         raise ValueError(f"estimate_plate: expected exclude [T={T}, V={V}, 1, H={H}, W={W}], got {list(exclude.shape)}")
     dtype = frames.dtype if frames.is_floating_point() else torch.float32
+    noise_level = static_noise(frames)
+    tolerance = max(float(tolerance), 2.0 * noise_level)
+    spread = max(float(spread), 2.0 * noise_level)
     plate = torch.empty((V, C, H, W), dtype=dtype, device=frames.device)
     noise = torch.empty((V, 1, H, W), dtype=dtype, device=frames.device)
     known = torch.empty((V, 1, H, W), dtype=torch.bool, device=frames.device)
     activity = torch.empty((V, 1, H, W), dtype=dtype, device=frames.device)
     need = max(1, int(round(min_known * T)))
+    if method == "mode":                # the pairwise comparison holds T x T x V x rows x W floats
+        rows = max(1, min(rows, (1 << 26) // (4 * T * T * V * W)))
     for r in range(0, H, rows):
         block = frames[:, :, :, r:r + rows].to(dtype)
         if not frames.is_floating_point():
@@ -187,7 +238,7 @@ def estimate_plate(frames, exclude=None, min_known: float = 0.15, rows: int = 16
         else:
             est = block.masked_fill(~valid, float("nan")).nanmedian(0).values
         dev = (block - est).abs()
-        far = valid & (dev.amax(2, keepdim=True) > 3 * tolerance)
+        far = valid & (dev.amax(2, keepdim=True) > 3 * spread)
         activity[:, :, r:r + rows] = (far.sum(0) / count.clamp_min(1)).to(dtype)
         agree = valid & ~far
         mad = dev.masked_fill(~agree, float("nan")).nanmedian(0).values.amax(1, keepdim=True)
@@ -261,7 +312,8 @@ class RecordingBackground:
                     ex = torch.empty((len(indices),) + tuple(mask.shape), dtype=torch.bool, device=image.device)
                 ex[k] = mask
         plate, noise, known, activity = estimate_plate(stack, ex, min_known=settings.min_known,
-                                                       method=settings.method, tolerance=settings.tolerance)
+                                                       method=settings.method, tolerance=settings.tolerance,
+                                                       spread=settings.spread)
         return cls(plate.to(dtype), noise.to(dtype), known, settings, activity.to(dtype))
 
     @classmethod
@@ -281,7 +333,8 @@ class RecordingBackground:
             raise ValueError(f"RecordingBackground.from_plates: expected at least one plate [T, V, C, H, W], got {shape}")
         stack = (plates.to(device=device) * 255).round().clamp(0, 255).to(torch.uint8)
         plate, noise, known, _ = estimate_plate(stack, None, min_known=1.0 / stack.shape[0],
-                                                method=settings.method, tolerance=settings.tolerance)
+                                                method="median", tolerance=settings.tolerance,
+                                                spread=settings.spread)
         return cls(plate.to(dtype), noise.to(dtype), known, settings, None)
 
     def with_settings(self, **changes) -> "RecordingBackground":

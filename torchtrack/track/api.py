@@ -121,15 +121,18 @@ def hull_stature(tracker, sequence, seconds: float = 1.0) -> tuple[float | None,
 
     One frame underestimates a moving person: mid-stride, with bent knees or a bowed head the
     hull is lower than the standing body; the tallest of several frames is closer (raised arms
-    make it taller). The figures are in ``docs/results.md`` (the subject's body)."""
+    make it taller). The later frames' hulls are those nearest the first frame's person, looked
+    for within 0.9 m as in tracking (not the wide first search, which other people or clutter can
+    join). The figures are in ``docs/results.md`` (the subject's body)."""
     fps = float(getattr(sequence, "fps", 0) or 30.0)
     span = max(1, min(len(sequence), int(round(seconds * fps))))
     count = min(STATURE_FRAMES, span)
     frames = sorted({int(round(i * (span - 1) / max(count - 1, 1))) for i in range(count)})
-    heights = []
-    for t in frames:
-        location = tracker.locate(tracker.observation(sequence, t))
+    heights, first = [], None
+    for t in frames:            # the chosen person on the first frame, then the one nearest them
+        location = tracker.locate(tracker.observation(sequence, t), None if first is None else first.centre)
         if location.found:
+            first = location if first is None else first
             heights.append(location.top - location.bottom)
     if not heights:
         return None, 0
