@@ -8,6 +8,7 @@ namespace:
 - ``edge_map_exact``, ``grey_levels``: the framework's edge map (:func:`torchtrack.observe.edges.edge_map`);
 - ``plate_foreground``: the single-colour background model's per-pixel test
   (:meth:`torchtrack.observe.plate.RecordingBackground.foreground_raw`);
+- ``plate_mode``: a recording's plate as the per-pixel mode (:func:`torchtrack.observe.plate.estimate_plate`);
 - ``mixture_foreground``: the mixture model's per-pixel test
   (:func:`torchtrack.observe.background.classify_foreground`).
 

@@ -172,3 +172,24 @@ def test_static_noise_widens_the_mode_on_a_noisy_video():
     plate, _, _, activity = estimate_plate(frames, method="mode")
     assert float((plate - 0.5).abs().max()) < 0.03
     assert float(activity.mean()) < 0.05           # the noise is not taken for someone moving
+
+
+def test_mode_operator_equals_the_torch_reference():
+    """``torchtrack::plate_mode`` picks the same groups as the torch reference (uint8-valued
+    samples, so that many lie exactly at the tolerance; some samples and one pixel's all
+    excluded): the means agree to within rounding, NaN where nothing is valid."""
+    from torchtrack import native
+    from torchtrack.observe.plate import _mode_block
+    if not native.available():
+        pytest.skip(f"the C++ operators are not built: {native.failure()}")
+    g = torch.Generator().manual_seed(3)
+    T, V, C, H, W = 17, 2, 3, 5, 7
+    block = torch.randint(100, 110, (T, V, C, H, W), generator=g).float() / 255.0
+    valid = torch.rand(T, V, 1, H, W, generator=g) > 0.2
+    valid[:, 1, :, 2, 3] = False
+    for tolerance in (0.0, 2.0 / 255.0, 4.0 / 255.0):
+        got = _mode_block(block, valid, tolerance)
+        want = _mode_block(block, valid, tolerance, native_ok=False)
+        assert got.shape == (V, C, H, W)
+        assert torch.equal(torch.isnan(got), torch.isnan(want)) and bool(torch.isnan(got[1, :, 2, 3]).all())
+        assert torch.allclose(got.nan_to_num(), want.nan_to_num(), atol=1e-6, rtol=0)

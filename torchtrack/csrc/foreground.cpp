@@ -7,10 +7,19 @@
 //   squares, each norm at least 1e-6).
 // Parallel over views and rows (at::parallel_for).
 //
-// Op (schema in TORCH_LIBRARY_FRAGMENT below):
+// torchtrack::plate_mode: the per-pixel mode colour of a recording's samples
+// (torchtrack/observe/plate.py _mode_block holds the torch reference and the semantics): for
+// each pixel, the valid sample with the most valid samples within `tolerance` of it in every
+// channel (the first such sample on ties), and the mean of that group; NaN where no sample is
+// valid. The reference's comparisons in float32; the mean is summed in sample order, so it may
+// differ from the reference's reduction in the last bit.
+//
+// Ops (schemas in TORCH_LIBRARY_FRAGMENT below):
 //   plate_foreground(images [V, C, H, W], plate [V, C, H, W], noise [V, 1, H, W] float32,
 //                    threshold, noise_floor, noise_ceiling, shadows, shadow_low, shadow_high,
 //                    shadow_chroma) -> [V, 1, H, W] bool
+//   plate_mode(samples [T, V, C, H, W] float32, valid [T, V, 1, H, W] bool, tolerance)
+//              -> [V, C, H, W] float32
 #include <ATen/Parallel.h>
 #include <ATen/core/Tensor.h>
 #include <ATen/ops/empty.h>
@@ -19,6 +28,8 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <limits>
+#include <vector>
 
 namespace torchtrack {
 namespace {
@@ -76,14 +87,69 @@ at::Tensor plate_foreground(const at::Tensor& images, const at::Tensor& plate, c
     return out;
 }
 
+at::Tensor plate_mode(const at::Tensor& samples, const at::Tensor& valid, double tolerance) {
+    TORCH_CHECK(samples.device().is_cpu() && valid.device().is_cpu(), "torchtrack::plate_mode: expected CPU tensors");
+    TORCH_CHECK(samples.scalar_type() == at::kFloat && valid.scalar_type() == at::kBool,
+                "torchtrack::plate_mode: expected float32 samples and bool valid");
+    TORCH_CHECK(samples.dim() == 5 && valid.dim() == 5 && valid.size(0) == samples.size(0) &&
+                valid.size(1) == samples.size(1) && valid.size(2) == 1 && valid.size(3) == samples.size(3) &&
+                valid.size(4) == samples.size(4),
+                "torchtrack::plate_mode: expected samples [T, V, C, H, W] and valid [T, V, 1, H, W], got ",
+                samples.sizes(), " and ", valid.sizes());
+    const at::Tensor s_c = samples.contiguous(), v_c = valid.contiguous();
+    const float* ps = s_c.data_ptr<float>();
+    const bool* pv = v_c.data_ptr<bool>();
+    const int64_t T = samples.size(0), V = samples.size(1), C = samples.size(2), H = samples.size(3),
+                  W = samples.size(4), plane = H * W;
+    at::Tensor out = at::empty({V, C, H, W}, samples.options());
+    float* po = out.data_ptr<float>();
+    const float tol = static_cast<float>(tolerance);
+    const float nan = std::numeric_limits<float>::quiet_NaN();
+    at::parallel_for(0, V * H, 4, [&](int64_t begin, int64_t end) {
+        std::vector<float> x(static_cast<size_t>(T * C));
+        std::vector<char> ok(static_cast<size_t>(T));
+        for (int64_t vr = begin; vr < end; ++vr) {
+            const int64_t v = vr / H, row = (vr % H) * W;
+            for (int64_t i = 0; i < W; ++i) {
+                for (int64_t t = 0; t < T; ++t) {       // the pixel's samples, [T, C]
+                    ok[t] = pv[(t * V + v) * plane + row + i];
+                    for (int64_t c = 0; c < C; ++c) x[t * C + c] = ps[((t * V + v) * C + c) * plane + row + i];
+                }
+                auto near = [&](int64_t a, int64_t b) {
+                    for (int64_t c = 0; c < C; ++c)
+                        if (!(std::fabs(x[a * C + c] - x[b * C + c]) <= tol)) return false;
+                    return true;
+                };
+                int64_t best = 0, most = -1;
+                for (int64_t a = 0; a < T; ++a) {
+                    int64_t support = 0;
+                    if (ok[a])
+                        for (int64_t b = 0; b < T; ++b) support += ok[b] && near(a, b);
+                    if (support > most) { most = support; best = a; }
+                }
+                for (int64_t c = 0; c < C; ++c) {
+                    float sum = 0.0f, count = 0.0f;
+                    if (ok[best])
+                        for (int64_t b = 0; b < T; ++b)
+                            if (ok[b] && near(best, b)) { sum += x[b * C + c]; count += 1.0f; }
+                    po[(v * C + c) * plane + row + i] = count > 0.0f ? sum / count : nan;
+                }
+            }
+        }
+    });
+    return out;
+}
+
 }  // namespace
 }  // namespace torchtrack
 
 TORCH_LIBRARY_FRAGMENT(torchtrack, m) {
+    m.def("plate_mode(Tensor samples, Tensor valid, float tolerance) -> Tensor");
     m.def("plate_foreground(Tensor images, Tensor plate, Tensor noise, float threshold, float noise_floor, "
           "float noise_ceiling, bool shadows, float shadow_low, float shadow_high, float shadow_chroma) -> Tensor");
 }
 
 TORCH_LIBRARY_IMPL(torchtrack, CompositeExplicitAutograd, m) {
     m.impl("plate_foreground", &torchtrack::plate_foreground);
+    m.impl("plate_mode", &torchtrack::plate_mode);
 }

@@ -132,15 +132,21 @@ def fill_unknown(values: torch.Tensor, known: torch.Tensor) -> torch.Tensor:
     return torch.where(known, values, filled)
 
 
-def _mode_block(block: torch.Tensor, valid: torch.Tensor, tolerance: float) -> torch.Tensor:
+def _mode_block(block: torch.Tensor, valid: torch.Tensor, tolerance: float, native_ok: bool = True) -> torch.Tensor:
     """Per-pixel mode colour of samples: the mean of the largest group of samples within
-    ``tolerance`` (per channel) of one sample.
+    ``tolerance`` (per channel) of one sample (the first such sample on ties).
+
+    float32 on the CPU: the C++ operator ``torchtrack::plate_mode`` (the same groups, the mean
+    equal to within rounding, tested) where it is available; else, or with ``native_ok=False``,
+    the torch reference below.
 
     Args:
         block: [T, V, C, h, W] samples; valid: [T, V, 1, h, W] bool.
     Returns:
         [V, C, h, W] (NaN where no sample is valid).
     """
+    if native_ok and block.dtype == torch.float32 and block.device.type == "cpu" and native.available():
+        return torch.ops.torchtrack.plate_mode(block, valid, float(tolerance))
     near = valid[:, None] & valid[None]                                              # [T, T, V, 1, h, W]
     for c in range(block.shape[2]):     # a channel at a time: [T, T, V, 1, h, W] floats at most
         channel = block[:, :, c:c + 1]
@@ -222,7 +228,8 @@ def estimate_plate(frames, exclude=None, min_known: float = 0.15, rows: int = 16
     known = torch.empty((V, 1, H, W), dtype=torch.bool, device=frames.device)
     activity = torch.empty((V, 1, H, W), dtype=dtype, device=frames.device)
     need = max(1, int(round(min_known * T)))
-    if method == "mode":                # the pairwise comparison holds T x T x V x rows x W floats
+    fast = frames.device.type == "cpu" and dtype == torch.float32 and native.available()
+    if method == "mode" and not fast:   # the pairwise comparison holds T x T x V x rows x W floats
         rows = max(1, min(rows, (1 << 26) // (4 * T * T * V * W)))
     for r in range(0, H, rows):
         block = frames[:, :, :, r:r + rows].to(dtype)
