@@ -71,6 +71,8 @@ def test_bad_input():
         estimate_plate(torch.zeros(3, 1, 3, 4, 4), torch.zeros(3, 1, 1, 4, 5, dtype=torch.bool))
     with pytest.raises(ValueError, match="samples"):
         PlateSettings(samples=1)
+    with pytest.raises(ValueError, match="tolerance > 0 and spread > 0"):
+        PlateSettings(spread=0.0)
     model = RecordingBackground(torch.zeros(1, 3, 4, 4), torch.zeros(1, 1, 4, 4), torch.ones(1, 1, 4, 4, dtype=torch.bool))
     with pytest.raises(ValueError, match="expected images"):
         model.foreground(torch.zeros(2, 3, 4, 4))
