@@ -1,23 +1,22 @@
 """A background estimated from the recording itself, for videos without empty-scene plates.
 
-Ordinary recordings have no frame of the empty room. The background is then the robust
-per-pixel statistic of many frames of the recording (:func:`estimate_plate`): the median colour
-over frames sampled evenly across it, and the median absolute deviation as the pixel's noise.
-By default the statistic is the per-pixel **mode** (:func:`estimate_plate`): the largest group of
-samples that agree within a couple of grey levels. A static background repeats the same colour
-(up to the video's noise) in every sample in which it shows, while a person who moves over a
-pixel shows a different patch of skin or cloth, under different shading, in each sample: so the
-background wins the vote even where the person covers the pixel in most samples (a person who
-stays on one spot but moves their limbs), where the median would keep a ghost of them. A
-bystander who stands still repeats the same colour too, stays in the plate, and so is
-background, as they should be.
+Ordinary recordings have no frame of the empty room. The background is then a robust per-pixel
+statistic of frames sampled evenly over the recording (:func:`estimate_plate`), with the median
+absolute deviation around it as the pixel's noise. By default the statistic is the per-pixel
+**mode**: the mean of the largest group of samples that agree within a couple of grey levels.
+A static background repeats the same colour (up to the video's noise) in every sample in which
+it shows, while a person who moves over a pixel shows a different patch of skin or cloth, under
+different shading, in each sample: so the background wins the vote even where the person covers
+the pixel in most samples (a person who stays on one spot but moves their limbs), where the
+median would keep a ghost of them. A bystander who stands still repeats the same colour too,
+stays in the plate, and so is background, as they should be.
 
-A person who stays in one place (a balance task on a platform) would stay in the median as a
-ghost, and the foreground would become "person now XOR ghost". Every sample can therefore be
-excluded where the tracked person is (``exclude``: the projection of the body, or of a generous
-volume around the person's located centre): the plate is then the median over the frames in
-which the pixel was not covered, and pixels covered in almost every sample (``min_known``) are
-filled from the known plate around them (:func:`fill_unknown`, a push-pull pyramid fill).
+A person who stays entirely still stays in either statistic as a ghost, and the foreground
+becomes "person now XOR ghost". Every sample can therefore be excluded where the tracked person
+is (``exclude``: the projection of the body, or of a generous volume around the person's located
+centre): the plate is then the statistic over the frames in which the pixel was not covered,
+and pixels covered in almost every sample (``min_known``) are filled from the known plate around
+them (:func:`fill_unknown`, a push-pull pyramid fill).
 
 :meth:`RecordingBackground.foreground` compares a frame with the plate: a pixel is foreground
 where its colour differs from the plate by more than ``threshold`` noise levels in some channel.
@@ -163,9 +162,9 @@ def static_noise(frames, pixels: int = 65536) -> float:
     """The noise level of a recording's static pixels, intensity scale [0, 1].
 
     The median over pixels and channels of the per-pixel median absolute change between
-    consecutive samples, divided by 0.954 (that median of the difference of two draws of a normal
-    of deviation sigma is 0.954 sigma): most pixels show the static background, so moving people
-    do not enter it.
+    consecutive samples, divided by 0.954 (the median of ``|a - b|`` for two draws of a normal of
+    deviation sigma is 0.954 sigma): most pixels show the static background, so moving people do
+    not enter it.
 
     Args:
         frames: [T, V, C, H, W] float images in [0, 1] (or uint8), T >= 2.
