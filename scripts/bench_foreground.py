@@ -28,10 +28,6 @@ sys.path.insert(0, str(ROOT))
 
 from torchtrack.observe.plate import PlateSettings, RecordingBackground  # noqa: E402
 
-BONES = [("RHip", "RKnee"), ("RKnee", "RAnkle"), ("LHip", "LKnee"), ("LKnee", "LAnkle"),
-         ("RShoulder", "RElbow"), ("RElbow", "RWrist"), ("LShoulder", "LElbow"), ("LElbow", "LWrist"),
-         ("Neck", "RHip"), ("Neck", "LHip"), ("Neck", "Head"), ("RShoulder", "LShoulder")]
-
 
 def _table(title: str, names, label: str, values) -> None:
     print(f"\n### {title}\n")
@@ -96,6 +92,7 @@ def still_share(seq, with_plates, plate_free, picks, every: int) -> None:
 def pose2sim(frames: int, scale: float, settings: PlateSettings) -> None:
     from torchtrack.cameras import load_cameras
     from torchtrack.data.recording import load_recording
+    from torchtrack.eval.coverage import bone_points, points_on_foreground
     from torchtrack.eval.keypoints import load_keypoints
 
     root = DATA / "pose2sim_multi"
@@ -105,25 +102,19 @@ def pose2sim(frames: int, scale: float, settings: PlateSettings) -> None:
     t0 = time.perf_counter()
     background = RecordingBackground.from_sequence(seq, settings)
     seconds = time.perf_counter() - t0
-    s = torch.linspace(0, 1, 40, dtype=torch.float64)[:, None]
     picks = RecordingBackground.sample_indices(len(seq), frames)
     from torchtrack.observe.shadows import FloorShadows
     floor = FloorShadows(seq.cameras.to(dtype=torch.float32))
     on = torch.zeros(2, seq.num_views)
     count = torch.zeros(seq.num_views)
-    H, W = seq.image_size
     for t in picks:
         p = keypoints.positions[keypoints.frame_numbers.index(seq.frame_numbers[t])]
-        pts = torch.cat([p] + [p[names.index(a)] * (1 - s) + p[names.index(b)] * s for a, b in BONES])
-        proj = seq.cameras.project(pts[None])
+        pts = torch.cat([p, bone_points(p, names)])          # the markers and 40 points a bone
         images = seq[t].images
-        for k, fg in enumerate((background.foreground(images) > 0.5, background.foreground(images, floor=floor) > 0.5)):
-            for v in range(seq.num_views):
-                ok = proj.inside[v, 0]
-                u = proj.uv[v, 0, ok, 0].round().long().clamp(0, W - 1)
-                r = proj.uv[v, 0, ok, 1].round().long().clamp(0, H - 1)
-                on[k, v] += fg[v, 0, r, u].float().sum()
-                count[v] += float(ok.sum()) if k == 0 else 0.0
+        for k, fg in enumerate((background.foreground(images), background.foreground(images, floor=floor))):
+            hits, seen = points_on_foreground(pts, seq.cameras, fg)
+            on[k] += hits.float()
+            count += seen.float() if k == 0 else 0.0
     share = on / count.clamp_min(1)
     for k, label in enumerate(("on foreground (per-pixel shadow test)", "on foreground (with the floor check)")):
         _table(f"pose2sim_multi: share of the reference skeleton on the plate-free foreground ({len(picks)} "

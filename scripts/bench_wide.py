@@ -86,7 +86,7 @@ def track_one(seq_dir: Path, cfg, observations: Path | None, threads: int) -> di
         "spikes_over_2x_median": spikes, "flagged": int(flagged.sum()),
         "researched_frames": int(sum(x["researches"] > 0 for x in rows)),
         "revised_frames": int(sum(x["revised"] for x in rows)),
-        "restarted_frames": [x["t"] for x in rows if x["restarted"]],
+        "restarted_frames": int(sum(x["restarted"] for x in rows)),
         "truth_invalid_frames": int(sum(not x["truth_valid"] for x in rows)),
         "bad_frames": len(bad),
         "bad_likelihood_fault": int(sum(x["cost"] <= x["truth_cost"] for x in bad)),

@@ -205,6 +205,7 @@ def test_mode_plate_keeps_the_man_on_the_platform_real_video():
     from tests.shared_data import shared_path
     from torchtrack.cameras import load_cameras
     from torchtrack.data.recording import load_recording
+    from torchtrack.eval.coverage import bone_points, points_on_foreground
     from torchtrack.eval.keypoints import load_keypoints
 
     root = shared_path("multiview", "pose2sim_multi")
@@ -212,28 +213,17 @@ def test_mode_plate_keeps_the_man_on_the_platform_real_video():
     picks = RecordingBackground.sample_indices(len(seq), 24)
     stack = torch.stack([(seq[t].images * 255).round().to(torch.uint8) for t in picks])
     reference = load_keypoints(root / "reference" / "man_0-100.trc")
-    names = list(reference.names)
-    bones = [("RHip", "RKnee"), ("RKnee", "RAnkle"), ("LHip", "LKnee"), ("LKnee", "LAnkle"),
-             ("RShoulder", "RElbow"), ("RElbow", "RWrist"), ("LShoulder", "LElbow"), ("LElbow", "LWrist")]
-    s = torch.linspace(0, 1, 20, dtype=torch.float64)[:, None]
     shares = {}
     for method in ("mode", "median"):
         settings = PlateSettings(method=method)
         plate, noise, known, activity = estimate_plate(stack, method=method, tolerance=settings.tolerance,
                                                        spread=settings.spread)
         model = RecordingBackground(plate, noise, known, settings, activity)
-        on = count = 0.0
+        on = seen = 0.0
         for k in range(0, len(picks), 4):
             p = reference.positions[reference.frame_numbers.index(seq.frame_numbers[picks[k]])]
-            points = torch.cat([p[names.index(a)] * (1 - s) + p[names.index(b)] * s for a, b in bones])
-            proj = seq.cameras.project(points[None])
-            fg = model.foreground(stack[k].float() / 255.0) > 0.5
-            H, W = fg.shape[-2:]
-            for v in range(seq.num_views):
-                ok = proj.inside[v, 0]
-                u = proj.uv[v, 0, ok, 0].round().long().clamp(0, W - 1)
-                r = proj.uv[v, 0, ok, 1].round().long().clamp(0, H - 1)
-                on += float(fg[v, 0, r, u].sum())
-                count += float(ok.sum())
-        shares[method] = on / count
+            hits, count = points_on_foreground(bone_points(p, reference.names, samples=20), seq.cameras,
+                                               model.foreground(stack[k].float() / 255.0))
+            on, seen = on + float(hits.sum()), seen + float(count.sum())
+        shares[method] = on / seen
     assert shares["mode"] > shares["median"] + 0.1, shares

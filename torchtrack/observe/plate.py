@@ -131,6 +131,11 @@ def fill_unknown(values: torch.Tensor, known: torch.Tensor) -> torch.Tensor:
     return torch.where(known, values, filled)
 
 
+def _mode_operator(device: torch.device, dtype: torch.dtype) -> bool:
+    """Whether :func:`_mode_block` takes the C++ operator for samples on ``device`` of ``dtype``."""
+    return device.type == "cpu" and dtype == torch.float32 and native.available()
+
+
 def _mode_block(block: torch.Tensor, valid: torch.Tensor, tolerance: float, native_ok: bool = True) -> torch.Tensor:
     """Per-pixel mode colour of samples: the mean of the largest group of samples within
     ``tolerance`` (per channel) of one sample (the first such sample on ties).
@@ -144,7 +149,7 @@ def _mode_block(block: torch.Tensor, valid: torch.Tensor, tolerance: float, nati
     Returns:
         [V, C, h, W] (NaN where no sample is valid).
     """
-    if native_ok and block.dtype == torch.float32 and block.device.type == "cpu" and native.available():
+    if native_ok and _mode_operator(block.device, block.dtype):
         return torch.ops.torchtrack.plate_mode(block, valid, float(tolerance))
     near = valid[:, None] & valid[None]                                              # [T, T, V, 1, h, W]
     for c in range(block.shape[2]):     # a channel at a time: [T, T, V, 1, h, W] floats at most
@@ -202,7 +207,8 @@ def estimate_plate(frames, exclude=None, min_known: float = 0.15, rows: int = 16
         spread: samples within 3 x ``spread`` of the estimate are the background's own noise
             (flicker, compression, texture under a shaking camera); farther ones are something
             passing. Wider than ``tolerance``: the group finds the background's colour, this
-            window measures its noise and the activity.
+            window measures its noise and the activity. Widened to twice the frames'
+            :func:`static_noise` where that is larger, as ``tolerance`` is.
     Returns:
         ``(plate [V, C, H, W], noise [V, 1, H, W], known [V, 1, H, W] bool, activity [V, 1, H, W])``:
         the estimate, the noise (1.4826 x the median absolute deviation from it over the samples
@@ -227,8 +233,7 @@ def estimate_plate(frames, exclude=None, min_known: float = 0.15, rows: int = 16
     known = torch.empty((V, 1, H, W), dtype=torch.bool, device=frames.device)
     activity = torch.empty((V, 1, H, W), dtype=dtype, device=frames.device)
     need = max(1, int(round(min_known * T)))
-    fast = frames.device.type == "cpu" and dtype == torch.float32 and native.available()
-    if method == "mode" and not fast:   # the pairwise comparison holds T x T x V x rows x W floats
+    if method == "mode" and not _mode_operator(frames.device, dtype):   # T x T x V x rows x W floats
         rows = max(1, min(rows, (1 << 26) // (4 * T * T * V * W)))
     for r in range(0, H, rows):
         block = frames[:, :, :, r:r + rows].to(dtype)

@@ -132,7 +132,8 @@ def hull_stature(tracker, sequence, seconds: float = 1.0) -> tuple[float | None,
     for t in frames:            # the chosen person on the first frame, then the one nearest them
         location = tracker.locate(tracker.observation(sequence, t), None if first is None else first.centre)
         if location.found:
-            first = location if first is None else first
+            if first is None:
+                first = location
             heights.append(location.top - location.bottom)
     if not heights:
         return None, 0

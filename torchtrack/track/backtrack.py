@@ -83,7 +83,7 @@ def backtrack(tracker, sequence, done: list, result, observation_of) -> list:
                                    observation=observation_of(r.index), before_pose=before, backward=True)
         if joint_gap_mm(b.joints, r.joints) < float(settings.merge_mm):
             break                                 # the tracks met: this frame and those before stay
-        if r.evaluations == 0:                    # a given start (init given, keypoints:) not met
+        if r.evaluations == 0 and not r.lost:     # a given start (init given, keypoints:) not met
             return []
         forward.append(r)
         backward.append(b)
