@@ -86,6 +86,7 @@ class VideoReader:
         self._count: int | None = None
         self._frames = None  # open generator of raw frames
         self._position = 0   # index of the frame the generator yields next
+        self._last = None    # (t, frame) of the frame read last
 
     # ------------------------------------------------------------------ metadata
     def _open(self):
@@ -155,6 +156,8 @@ class VideoReader:
         """
         if t < 0:
             raise FrameIndexError(f"{self.path}: frame {t} out of range (expected >= 0)")
+        if self._last is not None and self._last[0] == t:     # read again (observation, then detection)
+            return self._last[1]
         if self._frames is None or t < self._position:
             self.close()
             self._frames = self._open()
@@ -179,12 +182,14 @@ class VideoReader:
         if frame.size != width * height * 3:
             raise SequenceError(f"{self.path}: frame {t} has {frame.size} bytes, expected "
                                 f"{width} x {height} x 3")
-        return frame.reshape(height, width, 3)
+        frame = frame.reshape(height, width, 3)
+        self._last = (t, frame)
+        return frame
 
     # ------------------------------------------------------------------- pickling
     def __getstate__(self):
         state = self.__dict__.copy()
-        state["_frames"], state["_position"] = None, 0
+        state["_frames"], state["_position"], state["_last"] = None, 0, None
         return state
 
     def __del__(self):

@@ -37,6 +37,7 @@ from torchtrack.cameras import Cameras
 from torchtrack import native
 
 from . import fused, op
+from .keypoints import keypoint_cost
 from .samples import foreground_points  # noqa: F401  (re-exported)
 from .samples import SampleSet, sample_points
 from .settings import FRAMEWORK_LIKELIHOOD, LikelihoodSettings, check_likelihood_options
@@ -58,6 +59,8 @@ class CostTerms:
         penetration: [N, 3] interpenetration depths of the tested cone pairs in mm
             (:func:`~torchtrack.body.geometry.penetration_depth`) with ``invalid_mode="soft"``,
             else None.
+        keypoint: the 2D keypoint term (:mod:`.keypoints`), or None where the observation has
+            no keypoints or ``keypoint_weight`` is 0.
     """
 
     edge: torch.Tensor
@@ -69,6 +72,7 @@ class CostTerms:
     limit: torch.Tensor | None
     total: torch.Tensor
     penetration: torch.Tensor | None = None
+    keypoint: torch.Tensor | None = None
 
     @property
     def overlap(self) -> torch.Tensor:
@@ -258,6 +262,7 @@ class PoseCost(nn.Module):
                  invalid_tolerance_mm: float | None = None, invalid_scale_mm: float | None = None,
                  bidirectional_weight: float | None = None, coverage_points: int | None = None,
                  render_tau: float | None = None, limit_weight: float | None = None, limits=None,
+                 keypoint_weight: float | None = None, keypoint_scale_mm: float | None = None,
                  compile: bool | None = None, backend: str = "auto"):
         super().__init__()
         given = {k: v for k, v in (
@@ -266,6 +271,7 @@ class PoseCost(nn.Module):
             ("invalid_mode", invalid_mode), ("invalid_tolerance_mm", invalid_tolerance_mm),
             ("invalid_scale_mm", invalid_scale_mm), ("bidirectional_weight", bidirectional_weight),
             ("coverage_points", coverage_points), ("render_tau", render_tau), ("limit_weight", limit_weight),
+            ("keypoint_weight", keypoint_weight), ("keypoint_scale_mm", keypoint_scale_mm),
             ("compile", compile)) if v is not None}
         if settings is None:
             settings = LikelihoodSettings()
@@ -312,6 +318,17 @@ class PoseCost(nn.Module):
         self.invalid_tolerance_mm, self.invalid_scale_mm = float(invalid_tolerance_mm), float(invalid_scale_mm)
         self.bidirectional_weight, self.coverage_points, self.render_tau = bidirectional_weight, coverage_points, render_tau
         self.limit_weight = limit_weight
+        keypoints = getattr(observation, "keypoints", None)
+        if keypoints is not None:
+            if keypoints.dim() != 3 or keypoints.shape[0] != cameras.num_views or keypoints.shape[2] != 3:
+                raise ValueError(f"PoseCost: expected observation.keypoints [V={cameras.num_views}, 15, 3], "
+                                 f"got {list(keypoints.shape)}")
+            if not bool((keypoints[..., 2] > 0).any()):
+                keypoints = None
+        #: [V, 15, 3] the detections the keypoint term reads, or None (no term).
+        self.keypoints = (keypoints.to(device=device, dtype=dtype)
+                          if keypoints is not None and opts["keypoint_weight"] > 0 else None)
+        self.keypoint_weight, self.keypoint_scale_mm = float(opts["keypoint_weight"]), float(opts["keypoint_scale_mm"])
         if limits is None:
             from torchtrack.body.dofs import default_limits
             limits = default_limits(dtype=dtype, device=device)
@@ -445,7 +462,8 @@ class PoseCost(nn.Module):
         inf = float("inf")
         total = torch.add(terms.total, row, alpha=0).nan_to_num_(nan=inf, neginf=inf)
         return CostTerms(terms.edge, terms.silhouette, terms.valid & (total < inf), terms.edge_count,
-                         terms.silhouette_count, terms.bidirectional, terms.limit, total)
+                         terms.silhouette_count, terms.bidirectional, terms.limit, total, terms.penetration,
+                         terms.keypoint)
 
     def _terms(self, particles: torch.Tensor) -> CostTerms:
         """:meth:`terms` of finite particles [N, 31]."""
@@ -480,12 +498,21 @@ class PoseCost(nn.Module):
         if self.limit_weight > 0:
             limit = self._limit_term(x)
             total = total + self.limit_weight * limit
-        return CostTerms(edge, sil, valid, n_edge, n_sil, bidir, limit, total, depth)
+        keypoint = self._keypoint_term(x)
+        if keypoint is not None:
+            total = total + self.keypoint_weight * keypoint
+        return CostTerms(edge, sil, valid, n_edge, n_sil, bidir, limit, total, depth, keypoint)
 
     def _soft_penalty(self, depth: torch.Tensor) -> torch.Tensor:
         """[N] the soft geometry penalty of penetration depths [N, 3] mm."""
         return soft_invalid_penalty(depth, self.invalid_penalty, self.invalid_tolerance_mm,
                                     self.invalid_scale_mm)
+
+    def _keypoint_term(self, x: torch.Tensor) -> torch.Tensor | None:
+        """[N] the keypoint term of ``x`` [N, 31] (:func:`.keypoints.keypoint_cost`), or None."""
+        if self.keypoints is None:
+            return None
+        return keypoint_cost(self.model(x).joints, self.cameras, self.keypoints, self.keypoint_scale_mm)
 
     def _limit_term(self, x: torch.Tensor) -> torch.Tensor:
         """[N] the joint-limit penalty of ``x`` [N, 31]: squared excess beyond the limits."""
@@ -529,7 +556,10 @@ class PoseCost(nn.Module):
         if self.limit_weight > 0:
             limit = self._limit_term(x)
             total = total + self.limit_weight * limit
-        return CostTerms(edge, sil, valid, n_edge.long(), n_sil.long(), bidir, limit, total, depth)
+        keypoint = self._keypoint_term(x)
+        if keypoint is not None:
+            total = total + self.keypoint_weight * keypoint
+        return CostTerms(edge, sil, valid, n_edge.long(), n_sil.long(), bidir, limit, total, depth, keypoint)
 
     def _nearest_terms(self, traps, edge_n, rows, cols):
         """Exact-framework means and counts with the fused torch sums (:mod:`.fused`)."""
@@ -582,6 +612,7 @@ class PoseCost(nn.Module):
     def forward(self, particles: torch.Tensor) -> torch.Tensor:
         """[N, 31] particles -> [N] cost (lower is better)."""
         if (self._op_total is not None and self.limit_weight <= 0 and self.invalid_mode == "hard"
+                and self.keypoints is None
                 and type(particles) is torch.Tensor
                 and particles.dtype == self._dtype and particles.dim() == 2 and particles.shape[1] == 31
                 and not (particles.requires_grad and torch.is_grad_enabled())):

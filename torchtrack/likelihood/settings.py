@@ -52,6 +52,10 @@ class LikelihoodSettings:
         coverage_points: foreground pixels per view at which the two-way term is evaluated.
         render_tau: softness in pixels of the two-way term's rasterisation.
         limit_weight: weight of the joint-limit penalty (0: off, as in the framework).
+        keypoint_weight: weight of the 2D keypoint term (:mod:`~torchtrack.likelihood.keypoints`),
+            used where the observation holds a detector's keypoints (0: off).
+        keypoint_scale_mm: the keypoint term's robust scale: a joint this far from its
+            detection (at its depth) costs half of a joint far off.
         compile: ``torch.compile`` the torch path (off: compile time).
     """
 
@@ -68,13 +72,18 @@ class LikelihoodSettings:
     coverage_points: int = 192
     render_tau: float = 2.0
     limit_weight: float = 0.0
+    keypoint_weight: float = 1.0
+    keypoint_scale_mm: float = 50.0
     compile: bool = False
 
     def __post_init__(self):   # the ranges PoseCost accepts, checked when the settings are made
         check_likelihood_options(**{k: getattr(self, k) for k in (
             "edge_step", "silhouette_step", "min_segments", "invalid_penalty", "bidirectional_weight",
             "coverage_points", "render_tau", "limit_weight")}, where="")
+        if not (self.keypoint_weight >= 0 and self.keypoint_scale_mm > 0):
+            raise ValueError(f"likelihood: expected keypoint_weight >= 0 and keypoint_scale_mm > 0, got "
+                             f"{self.keypoint_weight} and {self.keypoint_scale_mm}")
 
 
 #: The framework's likelihood exactly: its steps, lookup and hard geometry test, no two-way term.
-FRAMEWORK_LIKELIHOOD = LikelihoodSettings(bidirectional_weight=0.0, invalid_mode="hard")
+FRAMEWORK_LIKELIHOOD = LikelihoodSettings(bidirectional_weight=0.0, invalid_mode="hard", keypoint_weight=0.0)

@@ -29,6 +29,8 @@ class Observation:
         index: the frame's index in its sequence.
         foreground_source: ``"masks"`` (the frame's own masks) or ``"background"`` (computed by
             a :class:`~torchtrack.observe.background.BackgroundModel`).
+        keypoints: [V, 15, 3] a 2D detector's joints of the tracked person (u, v, confidence;
+            :mod:`torchtrack.observe.detector`), or None: no detector.
     """
 
     edges: torch.Tensor
@@ -36,6 +38,7 @@ class Observation:
     image_size: tuple[int, int]
     index: int = 0
     foreground_source: str = "masks"
+    keypoints: torch.Tensor | None = None
 
     @property
     def num_views(self) -> int:

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from torchtrack.observe.detector import DetectorSettings
 from torchtrack.observe.plate import PlateSettings
 
 #: The background models of sequences with empty-scene plates (see :class:`ObserveSettings`).
@@ -41,6 +42,8 @@ class ObserveSettings:
         floor_z_mm: height of the floor plane (world z, mm) for ``shadow_floor``.
         edge_gate: > 0: edges kept only this many pixels around the foreground (0: all edges).
         plate: background of a recording without plates.
+        detector: the 2D keypoint detector (:mod:`torchtrack.observe.detector`; off by default,
+            on for recordings where MediaPipe is installed).
     """
 
     edge_threshold: float = 16.0
@@ -58,6 +61,7 @@ class ObserveSettings:
     floor_z_mm: float = 0.0
     edge_gate: int = 0
     plate: PlateSettings = PlateSettings()
+    detector: DetectorSettings = DetectorSettings()
 
     def __post_init__(self):
         if self.background_model not in BACKGROUND_MODELS:

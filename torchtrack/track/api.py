@@ -56,6 +56,9 @@ def parse_frames(text: str | None) -> slice:
 #: map is gated by the foreground (a cluttered room's edges otherwise pull the model's outline),
 #: and later frames' cost includes a smooth-motion term (a foreground estimated without plates
 #: is incomplete, and limbs otherwise wander into other foreground; docs/results.md measures it).
+#: Where MediaPipe is installed (``torchtrack[detect]``), a recording also gets the 2D keypoint
+#: detector (``observe.detector.name=mediapipe``): the start and every frame's likelihood use
+#: its keypoints (:func:`recording_defaults` says which it is).
 RECORDING_DEFAULTS = {"tracker": {"locate_misses": 1, "motion_prior": 0.3}, "observe": {"edge_gate": 6}}
 
 
@@ -67,6 +70,15 @@ def recording_defaults(cfg: RunConfig) -> RunConfig:
         for key, value in values.items():
             if getattr(getattr(cfg, section), key) == getattr(getattr(base, section), key):
                 updates.setdefault(section, {})[key] = value
+    if cfg.observe.detector == base.observe.detector:
+        from torchtrack.observe.detector import detector_available
+        if detector_available():
+            updates.setdefault("observe", {})["detector"] = {"name": "mediapipe"}
+            print("detector: MediaPipe Pose's 2D keypoints guide the start and every frame "
+                  "(--set observe.detector.name=none for the silhouettes alone)", file=sys.stderr)
+        else:
+            print("detector: none (MediaPipe is not installed: pip install 'torchtrack[detect]'); "
+                  "the start and the likelihood use the silhouettes alone", file=sys.stderr)
     return merge(cfg, updates)
 
 def load_recording_sequence(cfg: RunConfig):

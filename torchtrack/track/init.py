@@ -125,6 +125,11 @@ class Initialiser:
             if sequence is None or sequence.initial_pose is None:
                 raise ValueError("init='given' needs a sequence with an initial pose (initial_pose.txt)")
             return sequence.initial_pose.to(device=self.device, dtype=self.dtype), 0
+        if mode == "auto" and getattr(observation, "keypoints", None) is not None:
+            found = self.from_detections(observation, generator)
+            if found is not None:
+                return found
+            self._say("init: the detections do not triangulate to every joint; searching from the silhouettes")
         start = self.start_pose(location)
         bounds = self._window_bounds(start[3:6])
         if mode == "canonical":
@@ -138,6 +143,49 @@ class Initialiser:
             self._say(f"init: the person moves towards ({float(motion[0]):+.2f}, {float(motion[1]):+.2f}) "
                       f"(world x, y); only poses facing within 120 degrees of it are kept")
         return self._auto(observation, location, bounds, generator, motion=motion)
+
+    def detected_joints(self, observation) -> torch.Tensor | None:
+        """[15, 3] world mm: the observation's 2D keypoints triangulated
+        (:func:`~torchtrack.cameras.triangulate.triangulate`), the head top (which the detector
+        lacks) placed above the thorax along the pelvis-thorax line at the model's neck-to-head
+        length; None where a joint is not seen by two agreeing views."""
+        from torchtrack.cameras.triangulate import triangulate
+
+        points, _ = triangulate(self.cameras, observation.keypoints)
+        head = JOINT_NAMES.index("head_top")
+        rest = [j for j in range(len(JOINT_NAMES)) if j != head]
+        if not bool(torch.isfinite(points[rest]).all()):
+            return None
+        zero = self.model(torch.zeros(1, 31, dtype=self.dtype, device=self.device)).joints[0]
+        pelvis, thorax = JOINT_NAMES.index("pelvis"), JOINT_NAMES.index("thorax")
+        up = points[thorax] - points[pelvis]
+        points[head] = points[thorax] + up / up.norm().clamp(min=1e-9) * (zero[head] - zero[thorax]).norm()
+        return points
+
+    def from_detections(self, observation, generator):
+        """The first frame's pose from the detector's keypoints: the pose fitted to their
+        triangulation (:meth:`detected_joints`, :func:`~torchtrack.track.start.pose_from_keypoints`),
+        then one search of a later frame around it and a polish, on the whole likelihood
+        (keypoint term included). ``(pose [31], evaluations)``, or None where the detections
+        do not give every joint."""
+        from .refine import polish
+        from .start import pose_from_keypoints
+
+        joints = self.detected_joints(observation)
+        if joints is None:
+            return None
+        start = pose_from_keypoints(self.model.shape, joints.to(torch.float64).cpu()).to(device=self.device, dtype=self.dtype)
+        start = self.bounds.clamp(start)
+        self._say("init: the pose fitted to the detector's keypoints, triangulated; refining it")
+        cost = CountingCost(self.cost(observation))
+        bounds = self.tracking_bounds(start)
+        spread = _spread(self.config.spread_angle_rad, self.config.spread_mm, start)
+        pose, _ = self.optimiser.run(cost, start, bounds, generator, spread=spread)
+        smooth = None
+        if int(self.config.descent_steps) > 0:
+            smooth = CountingCost(self.cost(observation, lookup="bilinear"))
+            pose = polish(self.config, cost, smooth, pose, bounds)
+        return pose, cost.evaluations + (smooth.evaluations if smooth is not None else 0)
 
     def search_afresh(self, observation, generator):
         """A later frame's pose found by the automatic start's search (``init="auto"``, whatever

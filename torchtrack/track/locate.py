@@ -18,6 +18,9 @@ class PersonLocation:
         bottom: lowest occupied z; top: highest occupied z.
         voxels: number of occupied voxels.
         views: views with enough foreground.
+        points: [M, 3] the person's occupied voxels' centres (None where nothing was found).
+        others: [M', 3] the occupied voxels of the hull's other parts (other people, clutter),
+            empty where there are none (None where nothing was found).
     """
 
     found: bool
@@ -26,6 +29,8 @@ class PersonLocation:
     top: float
     voxels: int
     views: int
+    points: torch.Tensor | None = None
+    others: torch.Tensor | None = None
 
 
 def _ray_centre(foreground: torch.Tensor, cameras: Cameras, seen: torch.Tensor) -> torch.Tensor:
@@ -132,10 +137,12 @@ def locate_person(foreground: torch.Tensor, cameras: Cameras, *, threshold: floa
     occupied = (miss <= misses) & (n_visible >= min_views)
     if not bool(occupied.any()):
         return empty
+    everything = occupied
     if near is not None:
         occupied = _nearest_component(occupied, (len(xy), len(xy), len(zs)), grid[0], centre, rank)
         if occupied is None:
             return empty
     pts = grid[0][occupied]
+    others = grid[0][everything & ~occupied]
     return PersonLocation(True, pts.mean(0), float(pts[:, 2].min()), float(pts[:, 2].max()),
-                          int(occupied.sum()), int(seen.sum()))
+                          int(occupied.sum()), int(seen.sum()), pts, others)

@@ -304,6 +304,7 @@ class Tracker(Initialiser):
         self.init_trace: list[dict] = []
         #: failed-search detection and re-search (None where ``config.recovery.enabled`` is off)
         self.recovery = Recovery(config.recovery) if config.recovery.enabled else None
+        self._detector = None        # the 2D keypoint detector, made when first needed (with_keypoints)
 
     # ------------------------------------------------------------------ helpers
     def generator(self, t: int) -> torch.Generator:
@@ -396,6 +397,25 @@ class Tracker(Initialiser):
                              min_views=self.config.lost_min_views, misses=self.config.locate_misses,
                              near=near, half_extent_mm=extent, rank=rank)
 
+    def with_keypoints(self, observation, sequence, t: int, location: PersonLocation | None = None,
+                       previous_pose: torch.Tensor | None = None):
+        """``observation`` with the tracked person's 2D keypoints (:func:`~torchtrack.track.detect.detect_person`)
+        where ``observe_config.detector`` names a detector, else unchanged. The person is
+        ``location``'s (the first frame) or the one around ``previous_pose`` [31]."""
+        if self.observe_config.detector.name == "none" or sequence is None:
+            return observation
+        from .detect import detect_person
+
+        if self._detector is None:
+            from torchtrack.observe.detector import PoseDetector
+            self._detector = PoseDetector(self.observe_config.detector)
+        joints = None
+        if previous_pose is not None:
+            joints = self.model(previous_pose[None].to(device=self.device, dtype=self.dtype)).joints[0]
+            location = self.locate(observation)
+        images = sequence[t].images
+        return detect_person(self._detector, observation, images, self.cameras, location, joints)
+
     def tracking_bounds(self, previous_pose: torch.Tensor) -> Bounds:
         """A later frame's limits: ``previous_pose +- track_window`` within the anatomical limits."""
         check_finite_start(previous_pose, "mean")       # a NaN start is an error, not NaN bounds
@@ -441,6 +461,7 @@ class Tracker(Initialiser):
             if not location.found:
                 lost, pose = True, None
             else:
+                observation = self.with_keypoints(observation, sequence, t, location=location)
                 self._say(f"init ({self.config.init}): the person found at "
                           f"{[round(float(v)) for v in location.centre]} mm, {location.top - location.bottom:.0f} mm tall")
                 t_init = time.perf_counter()
@@ -448,6 +469,7 @@ class Tracker(Initialiser):
                 self._say(f"init: done in {time.perf_counter() - t_init:.1f} s, {evaluations} evaluations")
                 state = None
         else:
+            observation = self.with_keypoints(observation, sequence, t, previous_pose=previous_pose)
             centre = self.predicted(previous_pose, before_pose)
             cost = likelihood = self.cost(observation)
             if self.config.motion_prior > 0:

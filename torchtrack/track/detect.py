@@ -1,0 +1,61 @@
+"""The tracked person's 2D keypoints in a frame: where to look, and the detector's answer.
+
+:func:`detect_person` cuts each view to the person (:func:`~torchtrack.observe.detector.person_boxes`):
+on the first frame the visual hull of the chosen person (:class:`~torchtrack.track.locate.PersonLocation`),
+on later frames points along the bones of the pose tracked last, and greys out the rest of the
+hull that lies more than :data:`OTHERS_MM` from them (another person, clutter). The detections
+go into the observation (``Observation.keypoints``), which the likelihood's keypoint term reads.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import torch
+
+from torchtrack.body import BONES
+
+__all__ = ["OTHERS_MM", "bone_samples", "detect_person"]
+
+#: Hull voxels this far (mm) from the person's points belong to someone or something else.
+OTHERS_MM = 400.0
+
+
+def bone_samples(joints: torch.Tensor, samples: int = 8) -> torch.Tensor:
+    """[len(BONES) * samples, 3] points evenly along the model's bones of joints [15, 3]."""
+    s = torch.linspace(0, 1, samples, dtype=joints.dtype, device=joints.device)[:, None]
+    return torch.cat([joints[a] * (1 - s) + joints[b] * s for a, b in BONES])
+
+
+def detect_person(detector, observation, images: torch.Tensor, cameras, location, joints: torch.Tensor | None = None):
+    """``observation`` with the person's keypoints (``keypoints`` [V, 15, 3]).
+
+    Args:
+        detector: a :class:`~torchtrack.observe.detector.PoseDetector`.
+        observation: the frame's :class:`~torchtrack.observe.Observation`.
+        images: [V, C, H, W] the frame's images in [0, 1].
+        cameras: the V cameras.
+        location: the person's :class:`~torchtrack.track.locate.PersonLocation` in this frame
+            (its hull, and the hull's other parts), or None.
+        joints: [15, 3] the joints of the pose tracked last (None: the first frame, whose
+            person is ``location``'s hull).
+    Returns:
+        the observation, with keypoints where the person could be placed (else unchanged).
+    """
+    found = location is not None and location.found
+    if joints is not None and bool(torch.isfinite(joints).all()):
+        points = bone_samples(joints.to(cameras.K))
+    elif found:
+        points = location.points
+    else:
+        return observation
+    others = None
+    if found:
+        hull = torch.cat([location.points, location.others]).to(points)
+        if hull.shape[0]:
+            far = torch.cdist(hull, points).min(1).values > OTHERS_MM
+            others = hull[far]
+    from torchtrack.observe.detector import person_boxes
+
+    boxes, keep = person_boxes(points, cameras, observation.image_size, others)
+    keypoints = detector.detect(images, boxes, keep)
+    return dataclasses.replace(observation, keypoints=keypoints)
