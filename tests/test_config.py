@@ -48,7 +48,8 @@ def test_likelihood_fields_are_pose_cost_options():
         assert f.name in params, f"{f.name} is not a PoseCost option"
         assert params[f.name].default is None, f.name        # None: the settings' value
     assert LikelihoodConfig is LikelihoodSettings and LikelihoodSettings().bidirectional_weight == 3.0
-    assert dataclasses.replace(FRAMEWORK_LIKELIHOOD, bidirectional_weight=3.0, invalid_mode="soft") == LikelihoodSettings()
+    assert dataclasses.replace(FRAMEWORK_LIKELIHOOD, bidirectional_weight=3.0, invalid_mode="soft",
+                               keypoint_weight=1.0) == LikelihoodSettings()
     assert FRAMEWORK_LIKELIHOOD.bidirectional_weight == 0.0
 
 

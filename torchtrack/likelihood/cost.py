@@ -37,9 +37,10 @@ from torchtrack.cameras import Cameras
 from torchtrack import native
 
 from . import fused, op
-from .keypoints import keypoint_cost
+from .keypoints import keypoint_cost, observed_keypoints
 from .samples import foreground_points  # noqa: F401  (re-exported)
 from .samples import SampleSet, sample_points
+from .samples import lookup_bilinear, lookup_nearest, pooled_mean as _pooled_mean  # noqa: F401  (re-exported)
 from .settings import FRAMEWORK_LIKELIHOOD, LikelihoodSettings, check_likelihood_options
 from .trapezoids import cone_trapezoids, guard_trapezoids, outline_constants, project_trapezoids
 
@@ -94,44 +95,6 @@ def _check_maps(observation, cameras: Cameras) -> tuple[torch.Tensor, torch.Tens
     if any(tuple(s) != (W, H) for s in sizes):
         raise ValueError(f"PoseCost: maps are {W}x{H} but the cameras expect {sizes} (width, height)")
     return edges, fg
-
-
-def lookup_nearest(maps: torch.Tensor, uv: torch.Tensor, valid: torch.Tensor):
-    """The framework's pixel read ``map[int(v + 0.5), int(u + 0.5)]``.
-
-    Args:
-        maps: [V, H, W] values.
-        uv: [N, V, P, 2] pixels; valid: [N, V, P] bool.
-    Returns:
-        (values [N, V, P], inside [N, V, P] bool: valid and on the image).
-    """
-    V, H, W = maps.shape
-    col = torch.trunc(uv[..., 0] + 0.5)
-    row = torch.trunc(uv[..., 1] + 0.5)
-    inside = valid & (col >= 0) & (col < W) & (row >= 0) & (row < H)
-    offset = torch.arange(V, device=maps.device).mul_(H * W).view(1, V, 1)
-    index = (row.clamp(0, H - 1).long() * W + col.clamp(0, W - 1).long()) + offset
-    return maps.reshape(-1)[index], inside
-
-
-def lookup_bilinear(maps: torch.Tensor, uv: torch.Tensor, valid: torch.Tensor):
-    """Bilinear reads of the maps (smooth mode); same signature as :func:`lookup_nearest`."""
-    V, H, W = maps.shape
-    N, _, P, _ = uv.shape
-    inside = valid & (uv[..., 0] > -0.5) & (uv[..., 0] < W - 0.5) & (uv[..., 1] > -0.5) & (uv[..., 1] < H - 0.5)
-    scale = uv.new_tensor([2.0 / max(W - 1, 1), 2.0 / max(H - 1, 1)])
-    grid = (uv * scale - 1.0).transpose(0, 1)                         # [V, N, P, 2]
-    values = torch.nn.functional.grid_sample(maps.unsqueeze(1).to(uv.dtype), grid, mode="bilinear",
-                                             padding_mode="border", align_corners=True)
-    return values[:, 0].transpose(0, 1), inside                       # [N, V, P]
-
-
-def _pooled_mean(err: torch.Tensor, inside: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Sum of err over inside samples / their count, per particle; 1 where none is inside."""
-    w = inside.to(err.dtype)
-    count = w.flatten(1).sum(1)
-    total = (err * w).flatten(1).sum(1)
-    return torch.where(count > 0, total / count.clamp(min=1), torch.ones_like(total)), count.long()
 
 
 #: Backends of the exact cost (``lookup="nearest"``), see :class:`PoseCost`.
@@ -318,16 +281,8 @@ class PoseCost(nn.Module):
         self.invalid_tolerance_mm, self.invalid_scale_mm = float(invalid_tolerance_mm), float(invalid_scale_mm)
         self.bidirectional_weight, self.coverage_points, self.render_tau = bidirectional_weight, coverage_points, render_tau
         self.limit_weight = limit_weight
-        keypoints = getattr(observation, "keypoints", None)
-        if keypoints is not None:
-            if keypoints.dim() != 3 or keypoints.shape[0] != cameras.num_views or keypoints.shape[2] != 3:
-                raise ValueError(f"PoseCost: expected observation.keypoints [V={cameras.num_views}, 15, 3], "
-                                 f"got {list(keypoints.shape)}")
-            if not bool((keypoints[..., 2] > 0).any()):
-                keypoints = None
         #: [V, 15, 3] the detections the keypoint term reads, or None (no term).
-        self.keypoints = (keypoints.to(device=device, dtype=dtype)
-                          if keypoints is not None and opts["keypoint_weight"] > 0 else None)
+        self.keypoints = observed_keypoints(observation, cameras, opts["keypoint_weight"], dtype, device)
         self.keypoint_weight, self.keypoint_scale_mm = float(opts["keypoint_weight"]), float(opts["keypoint_scale_mm"])
         if limits is None:
             from torchtrack.body.dofs import default_limits

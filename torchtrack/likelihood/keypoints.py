@@ -15,7 +15,7 @@ import torch
 
 from torchtrack.cameras import Cameras
 
-__all__ = ["keypoint_cost"]
+__all__ = ["keypoint_cost", "observed_keypoints"]
 
 
 def keypoint_cost(joints: torch.Tensor, cameras: Cameras, keypoints: torch.Tensor, scale_mm: float) -> torch.Tensor:
@@ -43,3 +43,17 @@ def keypoint_cost(joints: torch.Tensor, cameras: Cameras, keypoints: torch.Tenso
     rho = torch.where(proj.depth > 0, e2 / (e2 + float(scale_mm) ** 2), torch.ones_like(e2))
     rho = torch.where(conf[:, None, :] > 0, rho, torch.zeros_like(rho))
     return (rho * conf[:, None, :]).sum((0, 2)) / total.clamp(min=1e-12)
+
+
+def observed_keypoints(observation, cameras: Cameras, weight: float, dtype, device) -> torch.Tensor | None:
+    """The observation's keypoints [V, 15, 3] (checked, in ``dtype`` on ``device``) where the
+    term is on: ``weight`` > 0 and at least one detection; else None."""
+    keypoints = getattr(observation, "keypoints", None)
+    if keypoints is None or weight <= 0:
+        return None
+    if keypoints.dim() != 3 or keypoints.shape[0] != cameras.num_views or keypoints.shape[2] != 3:
+        raise ValueError(f"PoseCost: expected observation.keypoints [V={cameras.num_views}, 15, 3], "
+                         f"got {list(keypoints.shape)}")
+    if not bool((keypoints[..., 2] > 0).any()):
+        return None
+    return keypoints.to(device=device, dtype=dtype)

@@ -153,3 +153,41 @@ def foreground_points(foreground: torch.Tensor, count: int, threshold: float = 0
     idx = order.gather(1, pick)
     uv = torch.stack([idx % W, idx // W], -1).to(foreground.dtype)
     return uv, (n > 0)[:, None].expand(V, count)
+
+
+def lookup_nearest(maps: torch.Tensor, uv: torch.Tensor, valid: torch.Tensor):
+    """The framework's pixel read ``map[int(v + 0.5), int(u + 0.5)]``.
+
+    Args:
+        maps: [V, H, W] values.
+        uv: [N, V, P, 2] pixels; valid: [N, V, P] bool.
+    Returns:
+        (values [N, V, P], inside [N, V, P] bool: valid and on the image).
+    """
+    V, H, W = maps.shape
+    col = torch.trunc(uv[..., 0] + 0.5)
+    row = torch.trunc(uv[..., 1] + 0.5)
+    inside = valid & (col >= 0) & (col < W) & (row >= 0) & (row < H)
+    offset = torch.arange(V, device=maps.device).mul_(H * W).view(1, V, 1)
+    index = (row.clamp(0, H - 1).long() * W + col.clamp(0, W - 1).long()) + offset
+    return maps.reshape(-1)[index], inside
+
+
+def lookup_bilinear(maps: torch.Tensor, uv: torch.Tensor, valid: torch.Tensor):
+    """Bilinear reads of the maps (smooth mode); same signature as :func:`lookup_nearest`."""
+    V, H, W = maps.shape
+    N, _, P, _ = uv.shape
+    inside = valid & (uv[..., 0] > -0.5) & (uv[..., 0] < W - 0.5) & (uv[..., 1] > -0.5) & (uv[..., 1] < H - 0.5)
+    scale = uv.new_tensor([2.0 / max(W - 1, 1), 2.0 / max(H - 1, 1)])
+    grid = (uv * scale - 1.0).transpose(0, 1)                         # [V, N, P, 2]
+    values = torch.nn.functional.grid_sample(maps.unsqueeze(1).to(uv.dtype), grid, mode="bilinear",
+                                             padding_mode="border", align_corners=True)
+    return values[:, 0].transpose(0, 1), inside                       # [N, V, P]
+
+
+def pooled_mean(err: torch.Tensor, inside: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Sum of err over inside samples / their count, per particle; 1 where none is inside."""
+    w = inside.to(err.dtype)
+    count = w.flatten(1).sum(1)
+    total = (err * w).flatten(1).sum(1)
+    return torch.where(count > 0, total / count.clamp(min=1), torch.ones_like(total)), count.long()

@@ -22,6 +22,8 @@ confidences; the head top has no BlazePose keypoint and gets confidence 0.
 """
 from __future__ import annotations
 
+import os
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -83,6 +85,9 @@ class DetectorSettings:
 
 def detector_available() -> bool:
     """Whether MediaPipe Pose can be imported (``pip install torchtrack[detect]``)."""
+    # MediaPipe's C++ logging (TensorFlow Lite's delegate notes) to errors only, unless the user set it
+    os.environ.setdefault("GLOG_minloglevel", "2")
+    os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
     try:
         import mediapipe.python.solutions.pose  # noqa: F401
     except Exception:   # ImportError, or a broken install's own error
@@ -157,7 +162,9 @@ class PoseDetector:
         from mediapipe.python.solutions.pose import Pose
 
         self.settings = settings
-        self._pose = Pose(static_image_mode=True, model_complexity=1, enable_segmentation=False)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            self._pose = Pose(static_image_mode=True, model_complexity=1, enable_segmentation=False)
         index = {n: i for i, n in enumerate(BLAZEPOSE_NAMES)}
         self._sources = [[index[s] for s in _SOURCES[j]] for j in JOINT_NAMES]
 
@@ -168,7 +175,9 @@ class PoseDetector:
         """BlazePose on one RGB uint8 image [h, w, 3]: [33, 3] (x, y, visibility), x and y from
         the image's top-left corner (its pixels' edges, not their centres) in pixels, or None
         where it finds nobody."""
-        result = self._pose.process(np.ascontiguousarray(image))
+        with warnings.catch_warnings():     # protobuf's deprecation warning, at every call
+            warnings.simplefilter("ignore")
+            result = self._pose.process(np.ascontiguousarray(image))
         if result.pose_landmarks is None:
             return None
         h, w = image.shape[:2]

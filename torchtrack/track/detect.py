@@ -14,7 +14,7 @@ import torch
 
 from torchtrack.body import BONES
 
-__all__ = ["OTHERS_MM", "bone_samples", "detect_person"]
+__all__ = ["OTHERS_MM", "bone_samples", "detect_person", "tracked_keypoints"]
 
 #: Hull voxels this far (mm) from the person's points belong to someone or something else.
 OTHERS_MM = 400.0
@@ -59,3 +59,21 @@ def detect_person(detector, observation, images: torch.Tensor, cameras, location
     boxes, keep = person_boxes(points, cameras, observation.image_size, others)
     keypoints = detector.detect(images, boxes, keep)
     return dataclasses.replace(observation, keypoints=keypoints)
+
+
+def tracked_keypoints(tracker, observation, sequence, t: int, location=None, previous_pose=None):
+    """:func:`detect_person` for a :class:`~torchtrack.track.Tracker`'s frame ``t`` of ``sequence``:
+    its detector (``tracker.detector``, made from ``observe_config.detector`` when first needed),
+    cameras and model. The person is ``location``'s (the first frame) or the one around
+    ``previous_pose`` [31] (later frames; the hull located near them gives the other parts).
+    Unchanged where the settings name no detector or there is no sequence to read images from."""
+    if tracker.observe_config.detector.name == "none" or sequence is None:
+        return observation
+    if tracker.detector is None:
+        from torchtrack.observe.detector import PoseDetector
+        tracker.detector = PoseDetector(tracker.observe_config.detector)
+    joints = None
+    if previous_pose is not None:
+        joints = tracker.model(previous_pose[None].to(device=tracker.device, dtype=tracker.dtype)).joints[0]
+        location = tracker.locate(observation)
+    return detect_person(tracker.detector, observation, sequence[t].images, tracker.cameras, location, joints)

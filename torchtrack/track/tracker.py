@@ -25,6 +25,7 @@ from torchtrack.observe.settings import ObserveSettings
 
 from .backtrack import BacktrackSettings, backtrack, joint_gap_mm
 from .costs import CountingCost, MotionPrior, pose_spread_of as _spread
+from .detect import tracked_keypoints
 from .init import Initialiser, InitSearches
 from .observer import Observer
 from .locate import PersonLocation, locate_person
@@ -304,7 +305,7 @@ class Tracker(Initialiser):
         self.init_trace: list[dict] = []
         #: failed-search detection and re-search (None where ``config.recovery.enabled`` is off)
         self.recovery = Recovery(config.recovery) if config.recovery.enabled else None
-        self._detector = None        # the 2D keypoint detector, made when first needed (with_keypoints)
+        self.detector = None         # the 2D keypoint detector (with_keypoints makes it)
 
     # ------------------------------------------------------------------ helpers
     def generator(self, t: int) -> torch.Generator:
@@ -399,22 +400,8 @@ class Tracker(Initialiser):
 
     def with_keypoints(self, observation, sequence, t: int, location: PersonLocation | None = None,
                        previous_pose: torch.Tensor | None = None):
-        """``observation`` with the tracked person's 2D keypoints (:func:`~torchtrack.track.detect.detect_person`)
-        where ``observe_config.detector`` names a detector, else unchanged. The person is
-        ``location``'s (the first frame) or the one around ``previous_pose`` [31]."""
-        if self.observe_config.detector.name == "none" or sequence is None:
-            return observation
-        from .detect import detect_person
-
-        if self._detector is None:
-            from torchtrack.observe.detector import PoseDetector
-            self._detector = PoseDetector(self.observe_config.detector)
-        joints = None
-        if previous_pose is not None:
-            joints = self.model(previous_pose[None].to(device=self.device, dtype=self.dtype)).joints[0]
-            location = self.locate(observation)
-        images = sequence[t].images
-        return detect_person(self._detector, observation, images, self.cameras, location, joints)
+        """``observation`` with the person's 2D keypoints (:func:`~torchtrack.track.detect.tracked_keypoints`)."""
+        return tracked_keypoints(self, observation, sequence, t, location, previous_pose)
 
     def tracking_bounds(self, previous_pose: torch.Tensor) -> Bounds:
         """A later frame's limits: ``previous_pose +- track_window`` within the anatomical limits."""

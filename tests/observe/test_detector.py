@@ -1,0 +1,81 @@
+"""The 2D keypoint detector (torchtrack.observe.detector) and the person's cut (track.detect)."""
+from __future__ import annotations
+
+import pytest
+import torch
+
+from tests.made_runs import ring_cameras
+from tests.shared_data import shared_path
+from torchtrack.body import JOINT_NAMES
+from torchtrack.observe.detector import DetectorSettings, detector_available, person_boxes
+
+needs_mediapipe = pytest.mark.skipif(not detector_available(),
+                                     reason="MediaPipe is not installed (pip install 'torchtrack[detect]')")
+
+LIMBS = [JOINT_NAMES.index(n) for n in ("l_elbow", "l_wrist", "r_elbow", "r_wrist",
+                                        "l_knee", "l_ankle", "r_knee", "r_ankle")]
+
+
+@pytest.mark.parametrize("field, value", [("name", "openpose"), ("min_confidence", 1.0), ("margin", -0.1),
+                                          ("min_crop", 10)])
+def test_settings_reject_bad_values(field, value):
+    with pytest.raises(ValueError, match=f"observe.detector.{field}"):
+        DetectorSettings(**{field: value})
+
+
+def test_person_boxes_cover_the_person_and_grey_out_the_other():
+    cameras = ring_cameras(3, size=(320, 240))
+    person = torch.tensor([[0.0, 0.0, z] for z in range(100, 1800, 100)], dtype=torch.float64)
+    other = person + torch.tensor([900.0, 0.0, 0.0], dtype=torch.float64)
+    boxes, keep = person_boxes(person, cameras, (240, 320), others=other)
+    uv = cameras.project(person[None]).uv[:, 0]
+    uv_other = cameras.project(other[None]).uv[:, 0]
+    for v in range(3):
+        x0, y0, x1, y1 = boxes[v].tolist()
+        assert x0 <= float(uv[v, :, 0].min()) and float(uv[v, :, 0].max()) <= x1
+        assert y0 <= float(uv[v, :, 1].min()) and float(uv[v, :, 1].max()) <= y1
+        col, row = uv[v].round().long().T
+        assert bool(keep[v, row.clamp(0, 239), col.clamp(0, 319)].all())      # the person is kept
+        # where the other person is not in front of this one, their pixels are greyed out
+        col, row = uv_other[v].round().long().T
+        apart = (uv_other[v, :, 0] - uv[v, :, 0]).abs() > 40
+        inside = (col >= 0) & (col < 320) & (row >= 0) & (row < 240) & apart
+        if bool(inside.any()):
+            assert not bool(keep[v, row[inside], col[inside]].any())
+
+
+@needs_mediapipe
+@pytest.mark.slow
+def test_detections_of_the_man_on_a_real_frame_triangulate_near_the_reference():
+    """Pose2Sim's demo, frame 0 at a quarter of the resolution: the man is cut out by his visual
+    hull (the woman beside him greyed out), detected in each view and triangulated; his limbs
+    land near the reference keypoints."""
+    from torchtrack.cameras.triangulate import triangulate
+    from torchtrack.data.recording import load_recording
+    from torchtrack.observe.detector import PoseDetector
+    from torchtrack.track.detect import detect_person
+    from torchtrack.track.locate import locate_person, scene_centre
+    from torchtrack.track.observer import Observer
+    from torchtrack.track.start import keypoint_joints
+    from torchtrack.observe.settings import ObserveSettings
+    from torchtrack.observe.plate import PlateSettings
+
+    root = shared_path("multiview", "pose2sim_multi")
+    sequence = load_recording(root / "videos", root / "calibration" / "Calib.qca.txt", scale=0.25)[0:1]
+    cameras = sequence.cameras
+    observer = Observer(ObserveSettings(edge_gate=6, plate=PlateSettings(samples=16)), torch.device("cpu"),
+                        torch.float64, None, cameras=cameras)
+    observer.fit_background(sequence)
+    frame = sequence[0]
+    observation = observer.observe(frame)
+    location = locate_person(observation.foreground, cameras, misses=1, near=scene_centre(cameras),
+                             half_extent_mm=2500.0)
+    assert location.found
+    detector = PoseDetector()
+    observed = detect_person(detector, observation, frame.images, cameras, location)
+    assert observed.keypoints.shape == (4, 15, 3)
+    points, _ = triangulate(cameras, observed.keypoints)
+    reference = keypoint_joints(root / "reference" / "man_0-100.trc", [0])[0]
+    errors = (points[LIMBS] - reference[LIMBS]).norm(dim=-1)
+    assert bool(torch.isfinite(errors).all())
+    assert float(errors.mean()) < 80.0, errors
