@@ -22,7 +22,9 @@ confidences; the head top has no BlazePose keypoint and gets confidence 0.
 """
 from __future__ import annotations
 
+import contextlib
 import os
+import sys
 import warnings
 from dataclasses import dataclass
 
@@ -83,11 +85,27 @@ class DetectorSettings:
             raise ValueError(f"observe.detector.min_crop: expected at least 64 pixels, got {self.min_crop}")
 
 
+@contextlib.contextmanager
+def _quiet_stderr():
+    """File descriptor 2 to /dev/null for the block: MediaPipe's C++ start-up notes (TensorFlow
+    Lite's delegate, absl's log warnings) are written there, past Python's ``sys.stderr``."""
+    try:
+        saved = os.dup(2)
+    except OSError:
+        yield
+        return
+    try:
+        with open(os.devnull, "wb") as null:
+            sys.stderr.flush()
+            os.dup2(null.fileno(), 2)
+            yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+
+
 def detector_available() -> bool:
     """Whether MediaPipe Pose can be imported (``pip install torchtrack[detect]``)."""
-    # MediaPipe's C++ logging (TensorFlow Lite's delegate notes) to errors only, unless the user set it
-    os.environ.setdefault("GLOG_minloglevel", "2")
-    os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
     try:
         import mediapipe.python.solutions.pose  # noqa: F401
     except Exception:   # ImportError, or a broken install's own error
@@ -162,9 +180,10 @@ class PoseDetector:
         from mediapipe.python.solutions.pose import Pose
 
         self.settings = settings
-        with warnings.catch_warnings():
+        with warnings.catch_warnings(), _quiet_stderr():
             warnings.simplefilter("ignore")
             self._pose = Pose(static_image_mode=True, model_complexity=1, enable_segmentation=False)
+            self._pose.process(np.zeros((64, 64, 3), np.uint8))    # TensorFlow Lite's start-up notes, here
         index = {n: i for i, n in enumerate(BLAZEPOSE_NAMES)}
         self._sources = [[index[s] for s in _SOURCES[j]] for j in JOINT_NAMES]
 

@@ -113,6 +113,18 @@ def recording_shape(cfg: RunConfig, sequence, tracker=None):
         return shape, f"body shape fitted to the keypoints of {file}"
     if rc.height is not None:
         return shape_from_height(rc.height * 1000.0), f"body shape: the default adult at {rc.height:.2f} m"
+    if rc.shape == "auto" and tracker is not None and cfg.observe.detector.name != "none":
+        joints = detected_joints_over(tracker, sequence)
+        if len(joints) >= 3:
+            try:
+                shape = shape_from_keypoints(torch.stack(joints), where="the detector's keypoints")
+            except ValueError:
+                shape = None
+            if shape is not None:
+                from torchtrack.body.fit import estimate_stature
+                return shape, (f"body shape fitted to the detector's keypoints over {len(joints)} frames "
+                               f"(stature {estimate_stature(shape.lengths) / 1000:.2f} m; --height H or "
+                               f"--shape FILE to set it)")
     if rc.shape == "auto" and tracker is not None:
         stature, seen = hull_stature(tracker, sequence)
         if stature is not None:
@@ -126,6 +138,33 @@ def recording_shape(cfg: RunConfig, sequence, tracker=None):
 STATURE_FRAMES = 8
 
 
+def _stature_frames(sequence, seconds: float) -> list[int]:
+    """Up to :data:`STATURE_FRAMES` frame indices spread over the first ``seconds`` of ``sequence``."""
+    fps = float(getattr(sequence, "fps", 0) or 30.0)
+    span = max(1, min(len(sequence), int(round(seconds * fps))))
+    count = min(STATURE_FRAMES, span)
+    return sorted({int(round(i * (span - 1) / max(count - 1, 1))) for i in range(count)})
+
+
+def detected_joints_over(tracker, sequence, seconds: float = 0.5) -> list:
+    """The triangulated detections ([15, 3] mm each, :meth:`Initialiser.detected_joints`) of the
+    frames of :func:`_stature_frames` over the first ``seconds`` where every joint is found; the
+    person is cut out by their hull (the first frame's chosen person, then the one nearest them)."""
+    from torchtrack.track.detect import tracked_keypoints
+
+    found, first = [], None
+    for t in _stature_frames(sequence, seconds):
+        observation = tracker.observation(sequence, t)
+        location = tracker.locate(observation, None if first is None else first.centre)
+        if not location.found:
+            continue
+        first = first or location
+        joints = tracker.detected_joints(tracked_keypoints(tracker, observation, sequence, t, location))
+        if joints is not None:
+            found.append(joints.to(torch.float64).cpu())
+    return found
+
+
 def hull_stature(tracker, sequence, seconds: float = 1.0) -> tuple[float | None, int]:
     """The subject's stature (mm) from the visual hull: its tallest extent over up to
     :data:`STATURE_FRAMES` frames spread over the first ``seconds`` of ``sequence``, plus one
@@ -136,12 +175,8 @@ def hull_stature(tracker, sequence, seconds: float = 1.0) -> tuple[float | None,
     make it taller). The later frames' hulls are those nearest the first frame's person, looked
     for within 0.9 m as in tracking (not the wide first search, which other people or clutter can
     join). The figures are in ``docs/results.md`` (the subject's body)."""
-    fps = float(getattr(sequence, "fps", 0) or 30.0)
-    span = max(1, min(len(sequence), int(round(seconds * fps))))
-    count = min(STATURE_FRAMES, span)
-    frames = sorted({int(round(i * (span - 1) / max(count - 1, 1))) for i in range(count)})
     heights, first = [], None
-    for t in frames:            # the chosen person on the first frame, then the one nearest them
+    for t in _stature_frames(sequence, seconds):            # the chosen person on the first frame, then the one nearest them
         location = tracker.locate(tracker.observation(sequence, t), None if first is None else first.centre)
         if location.found:
             if first is None:

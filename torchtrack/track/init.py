@@ -151,6 +151,8 @@ class Initialiser:
         length; None where a joint is not seen by two agreeing views."""
         from torchtrack.cameras.triangulate import triangulate
 
+        if getattr(observation, "keypoints", None) is None:
+            return None
         points, _ = triangulate(self.cameras, observation.keypoints)
         head = JOINT_NAMES.index("head_top")
         rest = [j for j in range(len(JOINT_NAMES)) if j != head]
