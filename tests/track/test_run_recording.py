@@ -38,3 +38,44 @@ def test_recording_from_keypoints(tmp_path, capsys):
     assert (out / "overlay.mp4").stat().st_size > 1000 and (out / "viewer.html").stat().st_size > 1000
     config = json.loads(json.dumps(__import__("yaml").safe_load((out / "config.yaml").read_text())))
     assert config["recording"]["scale"] == 0.125 and config["observe"]["edge_gate"] == 6
+
+
+def test_recordings_get_the_detector_where_it_is_installed(monkeypatch, capsys):
+    from torchtrack.config import RunConfig, merge
+    from torchtrack.observe import detector
+    from torchtrack.track.api import recording_defaults
+
+    monkeypatch.setattr(detector, "detector_available", lambda: True)
+    assert recording_defaults(RunConfig()).observe.detector.name == "mediapipe"
+    assert "MediaPipe Pose's 2D keypoints" in capsys.readouterr().err
+    chosen = merge(RunConfig(), {"observe": {"detector": {"name": "none", "min_confidence": 0.6}}})
+    assert recording_defaults(chosen).observe.detector.name == "none"     # the user's choice is kept
+    monkeypatch.setattr(detector, "detector_available", lambda: False)
+    assert recording_defaults(RunConfig()).observe.detector.name == "none"
+    assert "pip install 'torchtrack[detect]'" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_recording_starts_from_the_detector(tmp_path, capsys):
+    """--init auto on three frames of Pose2Sim's demo: the start and the body come from the
+    detector's triangulated keypoints, and the man's limbs end near the reference."""
+    from torchtrack.observe.detector import detector_available
+    if not detector_available():
+        pytest.skip("MediaPipe is not installed (pip install 'torchtrack[detect]')")
+    from torchtrack.body import JOINT_NAMES
+    from torchtrack.track.start import keypoint_joints
+
+    root = shared_path("multiview", "pose2sim_multi")
+    out = tmp_path / "run"
+    code = main(["--videos", str(root / "videos"), "--calibration", str(root / "calibration" / "Calib.qca.txt"),
+                 "--scale", "0.25", "--init", "auto", "--frames", "0:3", "--quiet",
+                 "--set", "observe.plate.samples=16", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 0, err
+    assert "fitted to the detector's keypoints" in err
+    joints = np.load(out / "joints.npy")
+    reference = keypoint_joints(root / "reference" / "man_0-100.trc", [0, 1, 2]).numpy()
+    limbs = [JOINT_NAMES.index(n) for n in ("l_elbow", "l_wrist", "r_elbow", "r_wrist",
+                                            "l_knee", "l_ankle", "r_knee", "r_ankle")]
+    error = np.linalg.norm(joints[:, limbs] - reference[:, limbs], axis=-1).mean()
+    assert error < 90.0, error

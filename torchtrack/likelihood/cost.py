@@ -37,7 +37,7 @@ from torchtrack.cameras import Cameras
 from torchtrack import native
 
 from . import fused, op
-from .keypoints import keypoint_cost, observed_keypoints
+from .keypoints import KeypointTerm, observed_keypoints
 from .samples import foreground_points  # noqa: F401  (re-exported)
 from .samples import SampleSet, sample_points
 from .samples import lookup_bilinear, lookup_nearest, pooled_mean as _pooled_mean  # noqa: F401  (re-exported)
@@ -284,6 +284,8 @@ class PoseCost(nn.Module):
         #: [V, 15, 3] the detections the keypoint term reads, or None (no term).
         self.keypoints = observed_keypoints(observation, cameras, opts["keypoint_weight"], dtype, device)
         self.keypoint_weight, self.keypoint_scale_mm = float(opts["keypoint_weight"]), float(opts["keypoint_scale_mm"])
+        self._keypoints = (None if self.keypoints is None else
+                           KeypointTerm(cameras.to(device=device, dtype=dtype), self.keypoints, self.keypoint_scale_mm))
         if limits is None:
             from torchtrack.body.dofs import default_limits
             limits = default_limits(dtype=dtype, device=device)
@@ -464,10 +466,10 @@ class PoseCost(nn.Module):
                                     self.invalid_scale_mm)
 
     def _keypoint_term(self, x: torch.Tensor) -> torch.Tensor | None:
-        """[N] the keypoint term of ``x`` [N, 31] (:func:`.keypoints.keypoint_cost`), or None."""
-        if self.keypoints is None:
+        """[N] the keypoint term of ``x`` [N, 31] (:class:`.keypoints.KeypointTerm`), or None."""
+        if self._keypoints is None:
             return None
-        return keypoint_cost(self.model(x).joints, self.cameras, self.keypoints, self.keypoint_scale_mm)
+        return self._keypoints(self.model(x).joints)
 
     def _limit_term(self, x: torch.Tensor) -> torch.Tensor:
         """[N] the joint-limit penalty of ``x`` [N, 31]: squared excess beyond the limits."""
