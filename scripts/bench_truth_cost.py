@@ -8,7 +8,8 @@ another tool's 3D keypoints of the same person (``.trc``, ``.c3d``, ... as
 rebuilt from its ``config.yaml`` and its body from ``body_shape.txt``; for every tracked frame the
 reference pose is the cone body fitted to the keypoints (:func:`torchtrack.track.start.pose_from_keypoints`:
 the keypoints' hips, shoulders and neck sit a few centimetres from the cone model's). Printed per
-frame: the estimate's and the reference pose's cost under the run's likelihood, and their error
+frame: the estimate's and the reference pose's cost under the run's likelihood (with a detector:
+its keypoints of the person cut out around the estimate), and their error
 on knees, ankles, elbows and wrists; then the share of frames where the reference costs less
 (where it costs more, a better search would not find it: the likelihood prefers the wrong pose).
 """
@@ -66,24 +67,27 @@ def main(argv=None) -> int:
     limbs = [JOINT_NAMES.index(n) for n in LIMBS]
     rows = []
     print("| frame | estimate cost | reference cost | edge est / ref | silhouette est / ref | two-way est / ref | "
-          "estimate limbs (mm) | reference pose limbs (mm) |")
-    print("|---|---|---|---|---|---|---|---|")
+          "keypoints est / ref | estimate limbs (mm) | reference pose limbs (mm) |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for f, joints in zip(frames, reference):
         if not bool(torch.isfinite(joints).all()):
             continue
-        cost = tracker.cost(tracker.observe(sequence[f["index"]]))
         estimate = torch.tensor(f["pose"], dtype=dtype)[None]
+        observation = tracker.with_keypoints(tracker.observe(sequence[f["index"]]), sequence, f["index"],
+                                             previous_pose=estimate[0])
+        cost = tracker.cost(observation)
         truth = pose_from_keypoints(shape, joints).to(dtype)[None]
         t_est, t_ref = cost.terms(estimate), cost.terms(truth)
         c_est, c_ref = float(t_est.total[0]), float(t_ref.total[0])
         two = [float(x.bidirectional[0]) * cost.bidirectional_weight if x.bidirectional is not None else 0.0
                for x in (t_est, t_ref)]
+        kp = [float(x.keypoint[0]) * cost.keypoint_weight if x.keypoint is not None else 0.0 for x in (t_est, t_ref)]
         e_est = float((model(estimate).joints[0].double() - joints)[limbs].norm(dim=-1).mean())
         e_ref = float((model(truth).joints[0].double() - joints)[limbs].norm(dim=-1).mean())
         rows.append((c_est, c_ref))
         print(f"| {numbers[len(rows) - 1]} | {c_est:.3f} | {c_ref:.3f} | {float(t_est.edge[0]):.3f} / "
               f"{float(t_ref.edge[0]):.3f} | {float(t_est.silhouette[0]):.3f} / {float(t_ref.silhouette[0]):.3f} | "
-              f"{two[0]:.3f} / {two[1]:.3f} | {e_est:.0f} | {e_ref:.0f} |", flush=True)
+              f"{two[0]:.3f} / {two[1]:.3f} | {kp[0]:.3f} / {kp[1]:.3f} | {e_est:.0f} | {e_ref:.0f} |", flush=True)
     if not rows:
         raise SystemExit(f"{args.reference}: no tracked frame has keypoints for all 15 joints")
     cheaper = sum(r < e for e, r in rows)

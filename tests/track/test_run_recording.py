@@ -48,8 +48,9 @@ def test_recordings_get_the_detector_where_it_is_installed(monkeypatch, capsys):
     monkeypatch.setattr(detector, "detector_available", lambda: True)
     assert recording_defaults(RunConfig()).observe.detector.name == "mediapipe"
     assert "MediaPipe Pose's 2D keypoints" in capsys.readouterr().err
-    chosen = merge(RunConfig(), {"observe": {"detector": {"name": "none", "min_confidence": 0.6}}})
+    chosen = merge(RunConfig(), {"observe": {"detector": {"name": "none"}}})
     assert recording_defaults(chosen).observe.detector.name == "none"     # the user's choice is kept
+    assert RunConfig().observe.detector.name == "auto" and not RunConfig().observe.detector.enabled
     monkeypatch.setattr(detector, "detector_available", lambda: False)
     assert recording_defaults(RunConfig()).observe.detector.name == "none"
     assert "pip install 'torchtrack[detect]'" in capsys.readouterr().err

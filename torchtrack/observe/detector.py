@@ -46,7 +46,7 @@ BLAZEPOSE_NAMES = (
     "left_foot_index", "right_foot_index")
 
 #: Detector names of :class:`DetectorSettings`.
-DETECTORS = ("none", "mediapipe")
+DETECTORS = ("auto", "none", "mediapipe")
 
 #: For each of the 15 joints, the BlazePose landmarks it is the mean of (empty: none).
 _SOURCES: dict[str, tuple[str, ...]] = {
@@ -61,7 +61,10 @@ class DetectorSettings:
     """Options of the 2D keypoint detector (:class:`PoseDetector`).
 
     Attributes:
-        name: ``"none"`` (no detector) or ``"mediapipe"`` (MediaPipe Pose; ``torchtrack[detect]``).
+        name: ``"mediapipe"`` (MediaPipe Pose; ``torchtrack[detect]``), ``"none"`` (no
+            detector) or ``"auto"``: a recording given as videos (``python -m torchtrack.run
+            --videos``) gets MediaPipe where it is installed, anything else none (a prepared
+            sequence, the paper's experiments, a :class:`~torchtrack.track.Tracker` built in code).
         min_confidence: detections below this confidence (BlazePose's visibility) are dropped.
         margin: the person's box is widened by this fraction of its size on every side.
         min_crop: the cut is enlarged to at least this many pixels on its longer side before
@@ -69,7 +72,7 @@ class DetectorSettings:
             working scale is detected from an upsampled cut).
     """
 
-    name: str = "none"
+    name: str = "auto"
     min_confidence: float = 0.5
     margin: float = 0.15
     min_crop: int = 384
@@ -83,6 +86,12 @@ class DetectorSettings:
             raise ValueError(f"observe.detector.margin: expected a value in [0, 1], got {self.margin}")
         if self.min_crop < 64:
             raise ValueError(f"observe.detector.min_crop: expected at least 64 pixels, got {self.min_crop}")
+
+    @property
+    def enabled(self) -> bool:
+        """Whether these settings run a detector (``name`` is ``"mediapipe"``; ``"auto"`` is
+        resolved for recordings by :func:`torchtrack.track.api.recording_defaults`)."""
+        return self.name == "mediapipe"
 
 
 @contextlib.contextmanager

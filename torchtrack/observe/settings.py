@@ -42,8 +42,8 @@ class ObserveSettings:
         floor_z_mm: height of the floor plane (world z, mm) for ``shadow_floor``.
         edge_gate: > 0: edges kept only this many pixels around the foreground (0: all edges).
         plate: background of a recording without plates.
-        detector: the 2D keypoint detector (:mod:`torchtrack.observe.detector`; off by default,
-            on for recordings where MediaPipe is installed).
+        detector: the 2D keypoint detector (:mod:`torchtrack.observe.detector`; ``auto``: on for
+            recordings given as videos where MediaPipe is installed, else off).
     """
 
     edge_threshold: float = 16.0

@@ -56,9 +56,9 @@ def parse_frames(text: str | None) -> slice:
 #: map is gated by the foreground (a cluttered room's edges otherwise pull the model's outline),
 #: and later frames' cost includes a smooth-motion term (a foreground estimated without plates
 #: is incomplete, and limbs otherwise wander into other foreground; docs/results.md measures it).
-#: Where MediaPipe is installed (``torchtrack[detect]``), a recording also gets the 2D keypoint
-#: detector (``observe.detector.name=mediapipe``): the start and every frame's likelihood use
-#: its keypoints (:func:`recording_defaults` says which it is).
+#: With ``observe.detector.name=auto`` (the default), a recording also gets the 2D keypoint
+#: detector where MediaPipe is installed (``torchtrack[detect]``): the start, the body and every
+#: frame's likelihood use its keypoints (:func:`recording_defaults` says which it is).
 RECORDING_DEFAULTS = {"tracker": {"locate_misses": 1, "motion_prior": 0.3}, "observe": {"edge_gate": 6}}
 
 
@@ -70,13 +70,14 @@ def recording_defaults(cfg: RunConfig) -> RunConfig:
         for key, value in values.items():
             if getattr(getattr(cfg, section), key) == getattr(getattr(base, section), key):
                 updates.setdefault(section, {})[key] = value
-    if cfg.observe.detector == base.observe.detector:
+    if cfg.observe.detector.name == "auto":
         from torchtrack.observe.detector import detector_available
         if detector_available():
             updates.setdefault("observe", {})["detector"] = {"name": "mediapipe"}
             print("detector: MediaPipe Pose's 2D keypoints guide the start and every frame "
                   "(--set observe.detector.name=none for the silhouettes alone)", file=sys.stderr)
         else:
+            updates.setdefault("observe", {})["detector"] = {"name": "none"}
             print("detector: none (MediaPipe is not installed: pip install 'torchtrack[detect]'); "
                   "the start and the likelihood use the silhouettes alone", file=sys.stderr)
     return merge(cfg, updates)
@@ -113,7 +114,7 @@ def recording_shape(cfg: RunConfig, sequence, tracker=None):
         return shape, f"body shape fitted to the keypoints of {file}"
     if rc.height is not None:
         return shape_from_height(rc.height * 1000.0), f"body shape: the default adult at {rc.height:.2f} m"
-    if rc.shape == "auto" and tracker is not None and cfg.observe.detector.name != "none":
+    if rc.shape == "auto" and tracker is not None and cfg.observe.detector.enabled:
         joints = detected_joints_over(tracker, sequence)
         if len(joints) >= 3:
             try:

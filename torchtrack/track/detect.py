@@ -66,8 +66,9 @@ def tracked_keypoints(tracker, observation, sequence, t: int, location=None, pre
     its detector (``tracker.detector``, made from ``observe_config.detector`` when first needed),
     cameras and model. The person is ``location``'s (the first frame) or the one around
     ``previous_pose`` [31] (later frames; the hull located near them gives the other parts).
-    Unchanged where the settings name no detector or there is no sequence to read images from."""
-    if tracker.observe_config.detector.name == "none" or sequence is None:
+    Unchanged where the settings run no detector (``"none"``, or ``"auto"`` outside a recording)
+    or there is no sequence to read images from."""
+    if not tracker.observe_config.detector.enabled or sequence is None:
         return observation
     if tracker.detector is None:
         from torchtrack.observe.detector import PoseDetector
