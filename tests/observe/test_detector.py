@@ -10,7 +10,7 @@ from torchtrack.body import JOINT_NAMES
 from torchtrack.observe.detector import DetectorSettings, detector_available, person_boxes
 
 needs_mediapipe = pytest.mark.skipif(not detector_available(),
-                                     reason="MediaPipe is not installed (pip install 'torchtrack[detect]')")
+                                     reason="MediaPipe is not installed (pip install mediapipe==0.10.14, Python 3.8-3.12)")
 
 LIMBS = [JOINT_NAMES.index(n) for n in ("l_elbow", "l_wrist", "r_elbow", "r_wrist",
                                         "l_knee", "l_ankle", "r_knee", "r_ankle")]

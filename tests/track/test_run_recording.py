@@ -53,7 +53,7 @@ def test_recordings_get_the_detector_where_it_is_installed(monkeypatch, capsys):
     assert RunConfig().observe.detector.name == "auto" and not RunConfig().observe.detector.enabled
     monkeypatch.setattr(detector, "detector_available", lambda: False)
     assert recording_defaults(RunConfig()).observe.detector.name == "none"
-    assert "pip install 'torchtrack[detect]'" in capsys.readouterr().err
+    assert "pip install mediapipe==0.10.14" in capsys.readouterr().err
 
 
 @pytest.mark.slow
@@ -62,7 +62,7 @@ def test_recording_starts_from_the_detector(tmp_path, capsys):
     detector's triangulated keypoints, and the man's limbs end near the reference."""
     from torchtrack.observe.detector import detector_available
     if not detector_available():
-        pytest.skip("MediaPipe is not installed (pip install 'torchtrack[detect]')")
+        pytest.skip("MediaPipe is not installed (pip install mediapipe==0.10.14, Python 3.8-3.12)")
     from torchtrack.body import JOINT_NAMES
     from torchtrack.track.start import keypoint_joints
 

@@ -8,7 +8,8 @@ tracker uses its detections in two places: the first frame's start (triangulated
 (:func:`torchtrack.likelihood.keypoints.keypoint_cost`).
 
 The detector is MediaPipe Pose (BlazePose, "full" model), whose weights ship inside the
-``mediapipe`` package (install ``torchtrack[detect]``): nothing is downloaded at run time.
+``mediapipe`` package (a dependency of torchtrack on Python 3.8-3.12): nothing is downloaded at
+run time.
 BlazePose finds one person per image, so each view's image is cut to the chosen person first
 (:func:`person_boxes`, from the person's visual hull): the box around the hull's projection,
 with the pixels of the hull's other parts (another person beside them) greyed out, so that the
@@ -61,7 +62,7 @@ class DetectorSettings:
     """Options of the 2D keypoint detector (:class:`PoseDetector`).
 
     Attributes:
-        name: ``"mediapipe"`` (MediaPipe Pose; ``torchtrack[detect]``), ``"none"`` (no
+        name: ``"mediapipe"`` (MediaPipe Pose; installed with torchtrack), ``"none"`` (no
             detector) or ``"auto"``: a recording given as videos (``python -m torchtrack.run
             --videos``) gets MediaPipe where it is installed, anything else none (a prepared
             sequence, the paper's experiments, a :class:`~torchtrack.track.Tracker` built in code).
@@ -114,7 +115,7 @@ def _quiet_stderr():
 
 
 def detector_available() -> bool:
-    """Whether MediaPipe Pose can be imported (``pip install torchtrack[detect]``)."""
+    """Whether MediaPipe Pose can be imported (installed with torchtrack on Python 3.8-3.12)."""
     try:
         import mediapipe.python.solutions.pose  # noqa: F401
     except Exception:   # ImportError, or a broken install's own error
@@ -185,7 +186,8 @@ class PoseDetector:
         if settings.name != "mediapipe":
             raise ValueError(f"PoseDetector: expected settings.name 'mediapipe', got {settings.name!r}")
         if not detector_available():
-            raise RuntimeError("observe.detector.name=mediapipe needs MediaPipe: pip install 'torchtrack[detect]'")
+            raise RuntimeError("observe.detector.name=mediapipe needs MediaPipe, which does not import here "
+                               "(pip install mediapipe==0.10.14, on Python 3.8-3.12)")
         from mediapipe.python.solutions.pose import Pose
 
         self.settings = settings

@@ -57,7 +57,7 @@ def parse_frames(text: str | None) -> slice:
 #: and later frames' cost includes a smooth-motion term (a foreground estimated without plates
 #: is incomplete, and limbs otherwise wander into other foreground; docs/results.md measures it).
 #: With ``observe.detector.name=auto`` (the default), a recording also gets the 2D keypoint
-#: detector where MediaPipe is installed (``torchtrack[detect]``): the start, the body and every
+#: detector where MediaPipe is installed (installed with torchtrack): the start, the body and every
 #: frame's likelihood use its keypoints (:func:`recording_defaults` says which it is).
 RECORDING_DEFAULTS = {"tracker": {"locate_misses": 1, "motion_prior": 0.3}, "observe": {"edge_gate": 6}}
 
@@ -78,8 +78,8 @@ def recording_defaults(cfg: RunConfig) -> RunConfig:
                   "(--set observe.detector.name=none for the silhouettes alone)", file=sys.stderr)
         else:
             updates.setdefault("observe", {})["detector"] = {"name": "none"}
-            print("detector: none (MediaPipe is not installed: pip install 'torchtrack[detect]'); "
-                  "the start and the likelihood use the silhouettes alone", file=sys.stderr)
+            print("detector: none (MediaPipe does not import here: pip install mediapipe==0.10.14, on "
+                  "Python 3.8-3.12); the start and the likelihood use the silhouettes alone", file=sys.stderr)
     return merge(cfg, updates)
 
 def load_recording_sequence(cfg: RunConfig):
