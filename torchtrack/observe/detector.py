@@ -124,8 +124,8 @@ def detector_available() -> bool:
 
 
 def _discs(points: torch.Tensor, cameras, image_size: tuple[int, int], radius_mm: float):
-    """Each view's pixels within ``radius_mm`` of a point's projection ([V, H, W] bool; the
-    disc's radius in pixels is the points' median one in that view), and the points' box
+    """Each view's pixels within ``radius_mm`` of a point's projection ([V, H, W] bool: a square
+    around each, its half-side the points' median radius in pixels in that view), and the points' box
     widened by it ([V, 4] x0, y0, x1, y1, clipped; x1 <= x0 where no point is seen)."""
     H, W = image_size
     V = cameras.num_views
@@ -147,8 +147,9 @@ def _discs(points: torch.Tensor, cameras, image_size: tuple[int, int], radius_mm
         mask[v, 0, row, col] = 1.0
         lo, hi = p.min(0).values - r, p.max(0).values + r
         boxes[v] = torch.stack([lo[0].clamp(0, W), lo[1].clamp(0, H), hi[0].clamp(0, W), hi[1].clamp(0, H)]).double()
-        k = 2 * max(1, int(round(r))) + 1
-        mask[v:v + 1] = torch.nn.functional.max_pool2d(mask[v:v + 1], k, stride=1, padding=k // 2)
+        k = 2 * max(1, int(round(r))) + 1      # a square of side k: two 1-D passes, not one k x k
+        grown = torch.nn.functional.max_pool2d(mask[v:v + 1], (1, k), stride=1, padding=(0, k // 2))
+        mask[v:v + 1] = torch.nn.functional.max_pool2d(grown, (k, 1), stride=1, padding=(k // 2, 0))
     return mask[:, 0] > 0, boxes
 
 
