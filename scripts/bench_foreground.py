@@ -11,6 +11,12 @@
   plate-free foreground, per view, with the per-pixel shadow test and with the multi-view
   floor-shadow check (:mod:`torchtrack.observe.shadows`).
 
+With the 2D keypoint detector (``--detector``, the default where MediaPipe imports), each
+plate-free foreground also gets the detector's person mask, as tracking adds it
+(:func:`torchtrack.track.detect.detect_person`): on utrecht4 the person is cut out as on a first
+frame (their visual hull on the plate-free foreground, or each view whole where it shows
+nobody); on pose2sim_multi around the reference skeleton, standing in for the pose tracked last.
+
 Reads ``../shared/data`` in place; prints a Markdown table per data set.
 """
 from __future__ import annotations
@@ -36,7 +42,25 @@ def _table(title: str, names, label: str, values) -> None:
     print(f"| {label} | " + " | ".join(values) + " |")
 
 
-def utrecht(frames: int, settings: PlateSettings, every: int = 2) -> None:
+def with_person_mask(detector, foreground: torch.Tensor, images: torch.Tensor, cameras, points=None) -> torch.Tensor:
+    """``foreground`` [V, 1, H, W] with the detector's person mask added, the person cut out
+    around ``points`` [P, 3] (mm) or, without them, as on a tracker's first frame."""
+    from torchtrack.observe.observation import Observation
+    from torchtrack.track.detect import detect_person
+    from torchtrack.track.locate import locate_person, scene_centre
+
+    V, _, H, W = foreground.shape
+    observation = Observation(edges=torch.zeros_like(foreground), foreground=foreground.float(), image_size=(H, W),
+                              foreground_source="background")
+    location = None
+    if points is None:
+        location = locate_person(observation.foreground, cameras, misses=1, near=scene_centre(cameras),
+                                 half_extent_mm=2500.0)
+        location = location if location.found else None
+    return detect_person(detector, observation, images, cameras, location, points).foreground
+
+
+def utrecht(frames: int, settings: PlateSettings, every: int = 2, detector=None) -> None:
     from torchtrack.data import load_sequence
     from torchtrack.track import ObserveConfig, Tracker
     from torchtrack.body import BodyModel, BodyShape
@@ -56,11 +80,15 @@ def utrecht(frames: int, settings: PlateSettings, every: int = 2) -> None:
     for t in picks:
         images = seq[t].images
         a = with_plates.foreground(images) > 0.5
-        b = plate_free.foreground(images) > 0.5
+        b = plate_free.foreground(images)
+        if detector is not None:
+            b = with_person_mask(detector, b, images, seq.cameras)
+        b = b > 0.5
         inter += (a & b).flatten(1).sum(1).float()
         union += (a | b).flatten(1).sum(1).float()
     iou = inter / union.clamp_min(1)
-    _table(f"utrecht4: plate-free against plate-based foreground ({len(picks)} frames; plates fitted in "
+    with_mask = ", with the detector's person mask" if detector is not None else ""
+    _table(f"utrecht4: plate-free{with_mask} against plate-based foreground ({len(picks)} frames; plates fitted in "
            f"{t1 - t0:.1f} s, plate-free estimate in {t2 - t1:.1f} s)", seq.cameras.names, "IoU",
            [f"{float(v):.3f}" for v in iou])
     still_share(seq, with_plates, plate_free, picks, every)
@@ -89,7 +117,7 @@ def still_share(seq, with_plates, plate_free, picks, every: int) -> None:
            [f"{float(v):.3f}" for v in share])
 
 
-def pose2sim(frames: int, scale: float, settings: PlateSettings) -> None:
+def pose2sim(frames: int, scale: float, settings: PlateSettings, detector=None) -> None:
     from torchtrack.cameras import load_cameras
     from torchtrack.data.recording import load_recording
     from torchtrack.eval.coverage import bone_points, points_on_foreground
@@ -111,13 +139,22 @@ def pose2sim(frames: int, scale: float, settings: PlateSettings) -> None:
         p = keypoints.positions[keypoints.frame_numbers.index(seq.frame_numbers[t])]
         pts = torch.cat([p, bone_points(p, names)])          # the markers and 40 points a bone
         images = seq[t].images
-        for k, fg in enumerate((background.foreground(images), background.foreground(images, floor=floor))):
+        masks = [background.foreground(images), background.foreground(images, floor=floor)]
+        if detector is not None:
+            from torchtrack.body import JOINT_NAMES
+            from torchtrack.eval.keypoints import to_eval_joints
+            from torchtrack.track.detect import bone_samples
+            joints = to_eval_joints(keypoints)[0][keypoints.frame_numbers.index(seq.frame_numbers[t])]
+            assert joints.shape[0] == len(JOINT_NAMES)
+            masks = [with_person_mask(detector, m, images, seq.cameras, bone_samples(joints)) for m in masks]
+        for k, fg in enumerate(masks):
             hits, seen = points_on_foreground(pts, seq.cameras, fg)
             on[k] += hits.float()
             count += seen.float() if k == 0 else 0.0
     share = on / count.clamp_min(1)
+    with_mask = ", with the detector's person mask" if detector is not None else ""
     for k, label in enumerate(("on foreground (per-pixel shadow test)", "on foreground (with the floor check)")):
-        _table(f"pose2sim_multi: share of the reference skeleton on the plate-free foreground ({len(picks)} "
+        _table(f"pose2sim_multi: share of the reference skeleton on the plate-free foreground{with_mask} ({len(picks)} "
                f"frames, scale {scale}; plate estimated in {seconds:.1f} s)", seq.cameras.names, label,
                [f"{float(v):.2f}" for v in share[k]])
 
@@ -129,13 +166,21 @@ def main() -> None:
     p.add_argument("--scale", type=float, default=0.25, help="pose2sim_multi image scale")
     p.add_argument("--method", default=PlateSettings.method, help="plate statistic: mode (the default) | median")
     p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--detector", choices=("on", "off"), default="on",
+                   help="add the 2D detector's person mask (where MediaPipe imports; default on)")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     settings = PlateSettings(method=args.method)
+    detector = None
+    from torchtrack.observe.detector import PoseDetector, detector_available
+    if args.detector == "on" and detector_available():
+        detector = PoseDetector()
+    elif args.detector == "on":
+        print("MediaPipe does not import here: measuring without the detector", file=sys.stderr)
     if args.only in (None, "utrecht4"):
-        utrecht(args.frames, settings)
+        utrecht(args.frames, settings, detector=detector)
     if args.only in (None, "pose2sim_multi"):
-        pose2sim(args.frames, args.scale, settings)
+        pose2sim(args.frames, args.scale, settings, detector=detector)
 
 
 if __name__ == "__main__":

@@ -79,3 +79,48 @@ def test_detections_of_the_man_on_a_real_frame_triangulate_near_the_reference():
     errors = (points[LIMBS] - reference[LIMBS]).norm(dim=-1)
     assert bool(torch.isfinite(errors).all())
     assert float(errors.mean()) < 80.0, errors
+
+
+class _FakeDetector:
+    """Answers every view with the same joints and a mask of the box's left half; records the boxes."""
+
+    def __init__(self):
+        self.boxes = None
+
+    def detect(self, images, boxes, regions=None):
+        V, _, H, W = images.shape
+        self.boxes = boxes.clone()
+        keypoints = torch.zeros(V, 15, 3, dtype=torch.float64)
+        keypoints[:, :, :2] = 10.0
+        keypoints[:, :, 2] = 0.9
+        masks = torch.zeros(V, 1, H, W)
+        masks[..., : W // 2] = 1.0
+        return keypoints, masks
+
+
+def _observation(V, H, W, source):
+    from torchtrack.observe.observation import Observation
+    return Observation(edges=torch.zeros(V, 1, H, W), foreground=torch.zeros(V, 1, H, W), image_size=(H, W),
+                       foreground_source=source)
+
+
+def test_the_person_mask_is_added_to_an_estimated_foreground_only():
+    from torchtrack.track.detect import detect_person
+
+    cameras = ring_cameras(3, size=(32, 24))
+    images = torch.rand(3, 3, 24, 32)
+    joints = torch.tensor([[0.0, 0.0, 1000.0]] * 15, dtype=torch.float64) + torch.randn(15, 3).double() * 50
+    estimated = detect_person(_FakeDetector(), _observation(3, 24, 32, "background"), images, cameras, None, joints)
+    assert estimated.keypoints.shape == (3, 15, 3)
+    assert float(estimated.foreground[..., :16].min()) == 1.0 and float(estimated.foreground[..., 16:].max()) == 0.0
+    given = detect_person(_FakeDetector(), _observation(3, 24, 32, "masks"), images, cameras, None, joints)
+    assert float(given.foreground.max()) == 0.0 and given.keypoints is not None   # the user's masks as given
+
+
+def test_nobody_placed_means_every_view_whole():
+    from torchtrack.track.detect import detect_person
+
+    cameras = ring_cameras(3, size=(32, 24))
+    detector = _FakeDetector()
+    detect_person(detector, _observation(3, 24, 32, "background"), torch.rand(3, 3, 24, 32), cameras, None, None)
+    assert detector.boxes.tolist() == [[0.0, 0.0, 32.0, 24.0]] * 3

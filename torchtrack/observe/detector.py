@@ -71,12 +71,16 @@ class DetectorSettings:
         min_crop: the cut is enlarged to at least this many pixels on its longer side before
             detection (BlazePose reads a 256-pixel input; a person 100 pixels tall at a small
             working scale is detected from an upsampled cut).
+        segment: also take MediaPipe's person mask in each cut and add it to a foreground
+            estimated without plates (:func:`torchtrack.track.detect.detect_person`): a person
+            who keeps still is part of the recording's own background, but not of the mask.
     """
 
     name: str = "auto"
     min_confidence: float = 0.5
     margin: float = 0.15
     min_crop: int = 384
+    segment: bool = True
 
     def __post_init__(self):
         if self.name not in DETECTORS:
@@ -194,7 +198,7 @@ class PoseDetector:
         self.settings = settings
         with warnings.catch_warnings(), _quiet_stderr():
             warnings.simplefilter("ignore")
-            self._pose = Pose(static_image_mode=True, model_complexity=1, enable_segmentation=False)
+            self._pose = Pose(static_image_mode=True, model_complexity=1, enable_segmentation=bool(settings.segment))
             self._pose.process(np.zeros((64, 64, 3), np.uint8))    # TensorFlow Lite's start-up notes, here
         index = {n: i for i, n in enumerate(BLAZEPOSE_NAMES)}
         self._sources = [[index[s] for s in _SOURCES[j]] for j in JOINT_NAMES]
@@ -202,21 +206,23 @@ class PoseDetector:
     def close(self) -> None:
         self._pose.close()
 
-    def landmarks(self, image: np.ndarray) -> np.ndarray | None:
-        """BlazePose on one RGB uint8 image [h, w, 3]: [33, 3] (x, y, visibility), x and y from
-        the image's top-left corner (its pixels' edges, not their centres) in pixels, or None
-        where it finds nobody."""
+    def landmarks(self, image: np.ndarray) -> tuple[np.ndarray, np.ndarray | None] | None:
+        """BlazePose on one RGB uint8 image [h, w, 3]: ([33, 3] (x, y, visibility), x and y from
+        the image's top-left corner (its pixels' edges, not their centres) in pixels; the person
+        mask [h, w] in [0, 1], None unless ``settings.segment``), or None where it finds nobody."""
         with warnings.catch_warnings():     # protobuf's deprecation warning, at every call
             warnings.simplefilter("ignore")
             result = self._pose.process(np.ascontiguousarray(image))
         if result.pose_landmarks is None:
             return None
         h, w = image.shape[:2]
-        return np.array([[p.x * w, p.y * h, p.visibility] for p in result.pose_landmarks.landmark])
+        points = np.array([[p.x * w, p.y * h, p.visibility] for p in result.pose_landmarks.landmark])
+        mask = result.segmentation_mask if self.settings.segment else None
+        return points, mask
 
     def detect(self, images: torch.Tensor, boxes: torch.Tensor, regions: torch.Tensor | None = None
-               ) -> torch.Tensor:
-        """The person's joints in every view.
+               ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """The person's joints in every view, and their mask.
 
         Args:
             images: [V, C, H, W] in [0, 1] (C = 3, or 1: grey).
@@ -224,13 +230,16 @@ class PoseDetector:
             regions: [V, H, W] bool, the pixels kept (:func:`person_boxes`); the rest of the
                 box is greyed out. None: the whole box is kept.
         Returns:
-            [V, 15, 3] float64 (u, v, confidence) in the images' pixels, joints in
-            :data:`~torchtrack.body.JOINT_NAMES` order; confidence 0 where nothing was found.
+            keypoints [V, 15, 3] float64 (u, v, confidence) in the images' pixels, joints in
+            :data:`~torchtrack.body.JOINT_NAMES` order, confidence 0 where nothing was found;
+            masks [V, 1, H, W] float32 in [0, 1], the person's mask in each cut (0 outside it
+            and in its greyed-out pixels), or None unless ``settings.segment``.
         """
         import cv2
 
         V, C, H, W = images.shape
         out = torch.zeros(V, len(JOINT_NAMES), 3, dtype=torch.float64)
+        masks = torch.zeros(V, 1, H, W, dtype=torch.float32) if self.settings.segment else None
         s = self.settings
         for v in range(V):
             x0, y0, x1, y1 = (float(b) for b in boxes[v])
@@ -250,9 +259,16 @@ class PoseDetector:
             if zoom > 1.0:
                 picture = cv2.resize(picture, (round(picture.shape[1] * zoom), round(picture.shape[0] * zoom)),
                                      interpolation=cv2.INTER_LINEAR)
-            found = self.landmarks(picture)
-            if found is None:
+            result = self.landmarks(picture)
+            if result is None:
                 continue
+            found, mask = result
+            if masks is not None and mask is not None:
+                mask = torch.from_numpy(cv2.resize(np.ascontiguousarray(mask, dtype=np.float32), (x1 - x0, y1 - y0),
+                                                   interpolation=cv2.INTER_LINEAR)).clamp(0, 1)
+                if regions is not None:
+                    mask = mask * keep.to(mask.dtype)
+                masks[v, 0, y0:y1, x0:x1] = mask
             sx, sy = (x1 - x0) / picture.shape[1], (y1 - y0) / picture.shape[0]
             # BlazePose's coordinates run from the cut's left edge, pixel x0's edge at x0 - 0.5
             uv = np.stack([x0 - 0.5 + found[:, 0] * sx, y0 - 0.5 + found[:, 1] * sy], 1)
@@ -265,4 +281,4 @@ class PoseDetector:
                     continue
                 out[v, j, :2] = torch.from_numpy(uv[src].mean(0))
                 out[v, j, 2] = c
-        return out
+        return out, masks

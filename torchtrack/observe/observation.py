@@ -24,7 +24,8 @@ class Observation:
         edges: [V, 1, H, W] framework edge map in [0, 1] (1 on edges, see
             :func:`torchtrack.observe.edges.edge_map`).
         foreground: [V, 1, H, W] foreground map in [0, 1] (given masks, or the background
-            model's cleaned-up binary mask).
+            model's cleaned-up binary mask, to which a detector may add its person mask:
+            :func:`torchtrack.track.detect.detect_person`).
         image_size: (H, W).
         index: the frame's index in its sequence.
         foreground_source: ``"masks"`` (the frame's own masks) or ``"background"`` (computed by

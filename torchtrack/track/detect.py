@@ -4,7 +4,10 @@
 on the first frame the visual hull of the chosen person (:class:`~torchtrack.track.locate.PersonLocation`),
 on later frames points along the bones of the pose tracked last, and greys out the rest of the
 hull that lies more than :data:`OTHERS_MM` from them (another person, clutter). The detections
-go into the observation (``Observation.keypoints``), which the likelihood's keypoint term reads.
+go into the observation (``Observation.keypoints``), which the likelihood's keypoint term reads;
+with ``segment`` (:class:`~torchtrack.observe.detector.DetectorSettings`) the detector's person
+mask is added to a foreground computed from a background model (not to masks the user gave): a
+person who keeps still is part of a background estimated from the recording itself.
 """
 from __future__ import annotations
 
@@ -37,17 +40,19 @@ def detect_person(detector, observation, images: torch.Tensor, cameras, location
         location: the person's :class:`~torchtrack.track.locate.PersonLocation` in this frame
             (its hull, and the hull's other parts), or None.
         joints: [15, 3] the joints of the pose tracked last (None: the first frame, whose
-            person is ``location``'s hull).
+            person is ``location``'s hull; with neither, each view is searched whole, for a
+            person the foreground does not show: one who keeps still in front of a background
+            estimated from the recording).
     Returns:
-        the observation, with keypoints where the person could be placed (else unchanged).
+        the observation, with keypoints (and the person mask added to its foreground, see the
+        module docstring) where the person could be placed, else unchanged.
     """
     found = location is not None and location.found
+    points = None
     if joints is not None and bool(torch.isfinite(joints).all()):
         points = bone_samples(joints.to(cameras.K))
     elif found:
         points = location.points
-    else:
-        return observation
     others = None
     if found:
         hull = torch.cat([location.points, location.others]).to(points)
@@ -56,9 +61,17 @@ def detect_person(detector, observation, images: torch.Tensor, cameras, location
             others = hull[far]
     from torchtrack.observe.detector import person_boxes
 
-    boxes, keep = person_boxes(points, cameras, observation.image_size, others)
-    keypoints = detector.detect(images, boxes, keep)
-    return dataclasses.replace(observation, keypoints=keypoints)
+    if points is None:                   # nobody placed yet: every view whole
+        H, W = observation.image_size
+        boxes, keep = torch.tensor([[0.0, 0.0, float(W), float(H)]] * cameras.num_views, dtype=torch.float64), None
+    else:
+        boxes, keep = person_boxes(points, cameras, observation.image_size, others)
+    keypoints, masks = detector.detect(images, boxes, keep)
+    changes = {"keypoints": keypoints}
+    if masks is not None and observation.foreground_source == "background":
+        fg = observation.foreground
+        changes["foreground"] = torch.maximum(fg, (masks > 0.5).to(device=fg.device, dtype=fg.dtype))
+    return dataclasses.replace(observation, **changes)
 
 
 def tracked_keypoints(tracker, observation, sequence, t: int, location=None, previous_pose=None):

@@ -434,8 +434,9 @@ class Tracker(Initialiser):
         observe_seconds = time.perf_counter() - t0
         generator = self.generator(t)
         location = None
-        fg_views = int(usable_views(observation, self.config).sum())
-        lost = fg_views < self.config.lost_min_views
+        if previous_pose is not None or int(usable_views(observation, self.config).sum()) < self.config.lost_min_views:
+            observation = self.with_keypoints(observation, sequence, t, previous_pose=previous_pose)  # no hull: whole views
+        lost = int(usable_views(observation, self.config).sum()) < self.config.lost_min_views
         evaluations = 0
         researches, suspect, moved, fresh = 0, False, 0.0, False
         state = previous_state
@@ -456,7 +457,6 @@ class Tracker(Initialiser):
                 self._say(f"init: done in {time.perf_counter() - t_init:.1f} s, {evaluations} evaluations")
                 state = None
         else:
-            observation = self.with_keypoints(observation, sequence, t, previous_pose=previous_pose)
             centre = self.predicted(previous_pose, before_pose)
             cost = likelihood = self.cost(observation)
             if self.config.motion_prior > 0:
