@@ -133,3 +133,33 @@ def test_hull_stature_is_the_tallest_hull_over_the_first_second():
     assert near == [None, None] + ["centre 1"] * 6
     heights.clear()
     assert hull_stature(FakeTracker(), seq) == (None, 0)
+
+
+def test_a_fresh_search_starts_from_the_detections():
+    """With 2D keypoints in the observation, a lost track's fresh search (and an automatic
+    start) fits the pose to their triangulation: here exact detections of a walking pose, on
+    an empty foreground that the silhouette search could not place anyone in."""
+    from torchtrack.body import BodyModel, BodyShape, canonical_pose
+    from torchtrack.observe.observation import Observation
+    from torchtrack.track import Tracker, make_optimiser
+    from tests.made_runs import ring_cameras
+
+    cameras = ring_cameras(4, size=(320, 240))
+    model = BodyModel(BodyShape.default()).double()
+    pose = canonical_pose(model.shape, heading=0.7, translation=torch.tensor([100.0, -50.0, 950.0]),
+                          dtype=torch.float64)
+    pose[[10, 13]] = torch.tensor([0.4, -0.3], dtype=torch.float64)   # some joints bent
+    joints = model(pose[None]).joints[0]
+    uv = cameras.project(joints[None]).uv[:, 0]
+    keypoints = torch.cat([uv, torch.full_like(uv[..., :1], 0.9)], -1)
+    keypoints[:, 2, 2] = 0.0                                           # no head top, as BlazePose
+    observation = Observation(edges=torch.zeros(4, 1, 240, 320, dtype=torch.float64),
+                              foreground=torch.zeros(4, 1, 240, 320, dtype=torch.float64),
+                              image_size=(240, 320), foreground_source="background", keypoints=keypoints)
+    tracker = Tracker(model, cameras, make_optimiser("hpso", particles=10, inertia_c=5, passes=1))
+    found, evaluations = tracker.search_afresh(observation, torch.Generator().manual_seed(0))
+    assert found is not None and evaluations > 0
+    error = (model(found[None]).joints[0] - joints).norm(dim=-1)
+    assert float(error.mean()) < 25.0, error
+    without = Observation(edges=observation.edges, foreground=observation.foreground, image_size=(240, 320))
+    assert tracker.search_afresh(without, torch.Generator().manual_seed(0)) == (None, 0)   # nobody seen

@@ -192,7 +192,12 @@ class Initialiser:
     def search_afresh(self, observation, generator):
         """A later frame's pose found by the automatic start's search (``init="auto"``, whatever
         ``config.init``; for a lost track): ``(pose [31], evaluations)``, ``(None, 0)`` where
-        nobody is found."""
+        nobody is found. With the detector's keypoints in ``observation``, the pose fitted to
+        their triangulation (:meth:`from_detections`) where they give every joint."""
+        if getattr(observation, "keypoints", None) is not None:
+            found = self.from_detections(observation, generator)
+            if found is not None:
+                return found
         location = self.locate(observation)
         if not location.found:
             return None, 0
