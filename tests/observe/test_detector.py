@@ -124,3 +124,35 @@ def test_nobody_placed_means_every_view_whole():
     detector = _FakeDetector()
     detect_person(detector, _observation(3, 24, 32, "background"), torch.rand(3, 3, 24, 32), cameras, None, None)
     assert detector.boxes.tolist() == [[0.0, 0.0, 32.0, 24.0]] * 3
+
+
+def test_a_cut_showing_nobody_is_retried_in_the_whole_views():
+    from types import SimpleNamespace
+
+    from torchtrack.body import BodyModel, BodyShape, canonical_pose
+    from torchtrack.observe.settings import ObserveSettings
+    from torchtrack.track import Tracker, make_optimiser
+    from torchtrack.track.detect import tracked_keypoints
+
+    class OnlyWhole(_FakeDetector):
+        """Finds the person only in a whole view (as where the last pose is far off)."""
+
+        def __init__(self):
+            super().__init__()
+            self.calls = []
+
+        def detect(self, images, boxes, regions=None):
+            keypoints, masks = super().detect(images, boxes, regions)
+            whole = bool((boxes == torch.tensor([0.0, 0.0, 32.0, 24.0], dtype=boxes.dtype)).all())
+            self.calls.append(whole)
+            return (keypoints if whole else keypoints * 0), masks
+
+    cameras = ring_cameras(3, size=(32, 24))
+    tracker = Tracker(BodyModel(BodyShape.default()).double(), cameras, make_optimiser("hpso"),
+                      observe_config=ObserveSettings(detector=DetectorSettings(name="mediapipe")))
+    tracker.detector = OnlyWhole()
+    sequence = [SimpleNamespace(images=torch.rand(3, 3, 24, 32))]
+    pose = canonical_pose(tracker.model.shape, translation=torch.tensor([0.0, 0.0, 950.0]), dtype=torch.float64)
+    found = tracked_keypoints(tracker, _observation(3, 24, 32, "background"), sequence, 0, previous_pose=pose)
+    assert tracker.detector.calls == [False, True]
+    assert float(found.keypoints[..., 2].min()) == pytest.approx(0.9)

@@ -78,7 +78,8 @@ def tracked_keypoints(tracker, observation, sequence, t: int, location=None, pre
     """:func:`detect_person` for a :class:`~torchtrack.track.Tracker`'s frame ``t`` of ``sequence``:
     its detector (``tracker.detector``, made from ``observe_config.detector`` when first needed),
     cameras and model. The person is ``location``'s (the first frame) or the one around
-    ``previous_pose`` [31] (later frames; the hull located near them gives the other parts).
+    ``previous_pose`` [31] (later frames; the hull located near them gives the other parts);
+    where fewer than ``config.lost_min_views`` views show anyone in those cuts, every view whole.
     Unchanged where the settings run no detector (``"none"``, or ``"auto"`` outside a recording)
     or there is no sequence to read images from."""
     if not tracker.observe_config.detector.enabled or sequence is None:
@@ -90,4 +91,10 @@ def tracked_keypoints(tracker, observation, sequence, t: int, location=None, pre
     if previous_pose is not None:
         joints = tracker.model(previous_pose[None].to(device=tracker.device, dtype=tracker.dtype)).joints[0]
         location = tracker.locate(observation)
-    return detect_person(tracker.detector, observation, sequence[t].images, tracker.cameras, location, joints)
+    images = sequence[t].images
+    found = detect_person(tracker.detector, observation, images, tracker.cameras, location, joints)
+    seen = 0 if found.keypoints is None else int((found.keypoints[..., 2] > 0).any(-1).sum())
+    if (joints is not None or location is not None) and seen < tracker.config.lost_min_views:
+        # the cut around the last pose or the hull showed nobody: every view whole
+        found = detect_person(tracker.detector, observation, images, tracker.cameras, None, None)
+    return found
