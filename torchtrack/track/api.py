@@ -150,16 +150,18 @@ def _stature_frames(sequence, seconds: float) -> list[int]:
 def detected_joints_over(tracker, sequence, seconds: float = 0.5) -> list:
     """The triangulated detections ([15, 3] mm each, :meth:`Initialiser.detected_joints`) of the
     frames of :func:`_stature_frames` over the first ``seconds`` where every joint is found; the
-    person is cut out by their hull (the first frame's chosen person, then the one nearest them)."""
+    person is cut out by their hull (the first frame's chosen person, then the one nearest them),
+    or where the foreground shows nobody, looked for in the whole views."""
     from torchtrack.track.detect import tracked_keypoints
 
     found, first = [], None
     for t in _stature_frames(sequence, seconds):
         observation = tracker.observation(sequence, t)
         location = tracker.locate(observation, None if first is None else first.centre)
-        if not location.found:
-            continue
-        first = first or location
+        if location.found:
+            first = first or location
+        else:           # nobody on the foreground (a person who keeps still): the whole views
+            location = None
         joints = tracker.detected_joints(tracked_keypoints(tracker, observation, sequence, t, location))
         if joints is not None:
             found.append(joints.to(torch.float64).cpu())
