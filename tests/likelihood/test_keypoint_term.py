@@ -85,3 +85,11 @@ def test_the_term_has_a_gradient():
     x = (pose + 0.05).clone()[None].requires_grad_(True)
     cost(x).sum().backward()
     assert torch.isfinite(x.grad).all() and float(x.grad.abs().sum()) > 0
+
+
+@pytest.mark.parametrize("field, value", [("keypoint_weight", -1.0), ("keypoint_weight", float("nan")),
+                                          ("keypoint_scale_mm", 0.0)])
+def test_settings_reject_bad_keypoint_options(field, value):
+    from torchtrack.likelihood import LikelihoodSettings
+    with pytest.raises(ValueError, match=field):
+        LikelihoodSettings(**{field: value})

@@ -19,7 +19,7 @@ LIMBS = [JOINT_NAMES.index(n) for n in ("l_elbow", "l_wrist", "r_elbow", "r_wris
 @pytest.mark.parametrize("field, value", [("name", "openpose"), ("min_confidence", 1.0), ("margin", -0.1),
                                           ("min_crop", 10)])
 def test_settings_reject_bad_values(field, value):
-    with pytest.raises(ValueError, match=f"observe.detector.{field}"):
+    with pytest.raises(ValueError, match=f"DetectorSettings.{field}"):
         DetectorSettings(**{field: value})
 
 

@@ -80,9 +80,10 @@ class LikelihoodSettings:
         check_likelihood_options(**{k: getattr(self, k) for k in (
             "edge_step", "silhouette_step", "min_segments", "invalid_penalty", "bidirectional_weight",
             "coverage_points", "render_tau", "limit_weight")}, where="")
-        if not (self.keypoint_weight >= 0 and self.keypoint_scale_mm > 0):
-            raise ValueError(f"likelihood: expected keypoint_weight >= 0 and keypoint_scale_mm > 0, got "
-                             f"{self.keypoint_weight} and {self.keypoint_scale_mm}")
+        if not (math.isfinite(self.keypoint_weight) and self.keypoint_weight >= 0):
+            raise ValueError(f"keypoint_weight must be finite and >= 0, got {self.keypoint_weight}")
+        if not (math.isfinite(self.keypoint_scale_mm) and self.keypoint_scale_mm > 0):
+            raise ValueError(f"keypoint_scale_mm must be finite and > 0, got {self.keypoint_scale_mm}")
 
 
 #: The framework's likelihood exactly: its steps, lookup and hard geometry test, no two-way term.

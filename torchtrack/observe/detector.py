@@ -2,18 +2,18 @@
 
 The silhouette and edge cues of a real recording are ambiguous where the person's limbs lie
 against their own body or against clutter (an arm hanging or raised in front of a textured
-wall costs nearly the same). A 2D keypoint detector settles which pixel holds which joint; the
-tracker uses its detections in two places: the first frame's start (triangulated, then fitted,
-:mod:`torchtrack.track.start`) and a term of the likelihood
-(:func:`torchtrack.likelihood.keypoints.keypoint_cost`).
+wall costs nearly the same). A 2D keypoint detector settles which pixel holds which joint. The
+tracker uses its detections for the first frame's start and the subject's body (triangulated,
+:mod:`torchtrack.cameras.triangulate`, then fitted), for a term of every frame's likelihood
+(:mod:`torchtrack.likelihood.keypoints`) and, with ``segment``, for the person's mask, added to
+a foreground estimated without plates (:mod:`torchtrack.track.detect`).
 
 The detector is MediaPipe Pose (BlazePose, "full" model), whose weights ship inside the
 ``mediapipe`` package (a dependency of torchtrack on Python 3.8-3.12): nothing is downloaded at
-run time.
-BlazePose finds one person per image, so each view's image is cut to the chosen person first
-(:func:`person_boxes`, from the person's visual hull): the box around the hull's projection,
-with the pixels of the hull's other parts (another person beside them) greyed out, so that the
-person detected is the chosen one.
+run time. BlazePose finds one person per image, so each view's image is cut to the chosen
+person first (:func:`person_boxes`: the box around the person's points, their visual hull or
+the bones of the pose tracked last), with the pixels of the hull's other parts (another person
+beside them) greyed out, so that the person detected is the chosen one.
 
 Detections are the cone model's 15 joints (:data:`torchtrack.body.JOINT_NAMES`) as
 ``[V, 15, 3]`` (u, v, confidence) in the image's pixels. Knees, ankles, elbows, wrists, hips
@@ -84,13 +84,13 @@ class DetectorSettings:
 
     def __post_init__(self):
         if self.name not in DETECTORS:
-            raise ValueError(f"observe.detector.name: expected one of {', '.join(DETECTORS)}, got {self.name!r}")
+            raise ValueError(f"DetectorSettings.name: expected one of {', '.join(DETECTORS)}, got {self.name!r}")
         if not 0.0 <= self.min_confidence < 1.0:
-            raise ValueError(f"observe.detector.min_confidence: expected a value in [0, 1), got {self.min_confidence}")
+            raise ValueError(f"DetectorSettings.min_confidence: expected a value in [0, 1), got {self.min_confidence}")
         if not 0.0 <= self.margin <= 1.0:
-            raise ValueError(f"observe.detector.margin: expected a value in [0, 1], got {self.margin}")
+            raise ValueError(f"DetectorSettings.margin: expected a value in [0, 1], got {self.margin}")
         if self.min_crop < 64:
-            raise ValueError(f"observe.detector.min_crop: expected at least 64 pixels, got {self.min_crop}")
+            raise ValueError(f"DetectorSettings.min_crop: expected at least 64 pixels, got {self.min_crop}")
 
     @property
     def enabled(self) -> bool:
