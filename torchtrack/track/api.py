@@ -115,6 +115,8 @@ def recording_shape(cfg: RunConfig, sequence, tracker=None):
     if rc.height is not None:
         return shape_from_height(rc.height * 1000.0), f"body shape: the default adult at {rc.height:.2f} m"
     if rc.shape == "auto" and tracker is not None and cfg.observe.detector.enabled:
+        print(f"body shape: detecting the person in up to {STATURE_FRAMES} frames of the first half second",
+              file=sys.stderr, flush=True)
         joints = detected_joints_over(tracker, sequence)
         if len(joints) >= 3:
             try:
