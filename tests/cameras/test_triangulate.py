@@ -60,3 +60,19 @@ def test_noise_gives_a_small_error():
     # half a pixel at f = 150 px and 4 m is ~13 mm per view; the fit averages views
     assert float((found - points).norm(dim=-1).max()) < 30.0
     assert math.isfinite(float(found.sum()))
+
+
+def test_a_wrong_consensus_far_from_the_person_is_not_chosen():
+    """Three of five views agree on a place 0.9 m off (another person's wrist, say); the two
+    views that see the person's own joint agree too. Alone, the larger group wins; told where
+    the person is, the right pair does."""
+    cameras = ring_cameras(5, size=(640, 480))
+    points = _points()[:1]
+    wrong = points + torch.tensor([[600.0, -500.0, 400.0]], dtype=torch.float64)
+    kp = _detections(cameras, points)
+    kp[:3] = _detections(cameras, wrong)[:3]   # views 0, 1 and 2: the wrong place
+    alone, _ = triangulate(cameras, kp)
+    assert torch.allclose(alone, wrong, atol=1e-3)
+    found, inliers = triangulate(cameras, kp, near=points + 100.0)
+    assert torch.allclose(found, points, atol=1e-3)
+    assert inliers[:, 0].tolist() == [False, False, False, True, True]

@@ -4,7 +4,7 @@ Each detection is a ray (:meth:`Cameras.rays`, lens distortion undone); a keypoi
 is the least-squares meeting point of its rays. A detector sometimes puts a joint on the wrong
 limb or the wrong person in one view, so every pair of confident views proposes a point, the
 proposal that the most views agree with (ray within ``max_distance_mm``; ties: the smaller
-summed distance) wins, and the point is refitted from the views that agree with it. A keypoint
+summed distance; with ``near``, among the proposals near where the person is) wins, and the point is refitted from the views that agree with it. A keypoint
 seen by fewer than two agreeing views is left undefined (NaN).
 """
 from __future__ import annotations
@@ -43,7 +43,8 @@ def _distances(points: torch.Tensor, origins: torch.Tensor, directions: torch.Te
 
 
 def triangulate(cameras: Cameras, keypoints: torch.Tensor, *, min_confidence: float = 0.5,
-                max_distance_mm: float = 60.0) -> tuple[torch.Tensor, torch.Tensor]:
+                max_distance_mm: float = 60.0, near: torch.Tensor | None = None,
+                near_mm: float = 500.0) -> tuple[torch.Tensor, torch.Tensor]:
     """3D points of 2D keypoints seen in several views.
 
     Args:
@@ -52,6 +53,10 @@ def triangulate(cameras: Cameras, keypoints: torch.Tensor, *, min_confidence: fl
             ``min_confidence`` is not a detection.
         min_confidence: the confidence a detection needs.
         max_distance_mm: how far from the point a view's ray may pass and still agree.
+        near: [M, 3] world mm where the person is (e.g. their visual hull's voxels), or None: a
+            proposal farther than ``near_mm`` from all of them is not the person's and is not
+            chosen.
+        near_mm: see ``near``.
     Returns:
         points [K, 3] world mm (NaN where fewer than two views agree) and inliers [V, K] bool
         (the views each point was fitted to).
@@ -77,6 +82,9 @@ def triangulate(cameras: Cameras, keypoints: torch.Tensor, *, min_confidence: fl
     agree = (dist <= max_distance_mm) & seen                                         # [P, V, K]
     votes = agree.sum(1).to(cameras.dtype) - dist.where(agree, torch.zeros_like(dist)).sum(1) / (
         max_distance_mm * V + 1.0)                                                   # more views, then nearer
+    if near is not None and near.shape[0] > 0:
+        gap = torch.cdist(proposals.reshape(-1, 3), near.to(proposals)).min(1).values.reshape(usable.shape)
+        usable = usable & (gap <= near_mm)
     votes = votes.where(usable, torch.full_like(votes, -1.0))
     best = votes.argmax(0)                                                           # [K]
     chosen = agree[best, :, torch.arange(K)].T                                       # [V, K]

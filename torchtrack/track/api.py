@@ -164,7 +164,8 @@ def detected_joints_over(tracker, sequence, seconds: float = 0.5) -> list:
             first = first or location
         else:           # nobody on the foreground (a person who keeps still): the whole views
             location = None
-        joints = tracker.detected_joints(tracked_keypoints(tracker, observation, sequence, t, location))
+        joints = tracker.detected_joints(tracked_keypoints(tracker, observation, sequence, t, location),
+                                         None if location is None else location.points)
         if joints is not None:
             found.append(joints.to(torch.float64).cpu())
     return found

@@ -126,7 +126,7 @@ class Initialiser:
                 raise ValueError("init='given' needs a sequence with an initial pose (initial_pose.txt)")
             return sequence.initial_pose.to(device=self.device, dtype=self.dtype), 0
         if mode == "auto" and getattr(observation, "keypoints", None) is not None:
-            found = self.from_detections(observation, generator)
+            found = self.from_detections(observation, generator, near=location.points)
             if found is not None:
                 return found
             self._say("init: the detections do not triangulate to every joint; searching from the silhouettes")
@@ -144,16 +144,17 @@ class Initialiser:
                       f"(world x, y); only poses facing within 120 degrees of it are kept")
         return self._auto(observation, location, bounds, generator, motion=motion)
 
-    def detected_joints(self, observation) -> torch.Tensor | None:
+    def detected_joints(self, observation, near: torch.Tensor | None = None) -> torch.Tensor | None:
         """[15, 3] world mm: the observation's 2D keypoints triangulated
         (:func:`~torchtrack.cameras.triangulate.triangulate`), the head top (which the detector
         lacks) placed above the thorax along the pelvis-thorax line at the model's neck-to-head
-        length; None where a joint is not seen by two agreeing views."""
+        length; None where a joint is not seen by two agreeing views. ``near`` [M, 3]: where the
+        person is (their hull's voxels): a joint is placed within 500 mm of it."""
         from torchtrack.cameras.triangulate import triangulate
 
         if getattr(observation, "keypoints", None) is None:
             return None
-        points, _ = triangulate(self.cameras, observation.keypoints)
+        points, _ = triangulate(self.cameras, observation.keypoints, near=near)
         head = JOINT_NAMES.index("head_top")
         rest = [j for j in range(len(JOINT_NAMES)) if j != head]
         if not bool(torch.isfinite(points[rest]).all()):
@@ -164,7 +165,7 @@ class Initialiser:
         points[head] = points[thorax] + up / up.norm().clamp(min=1e-9) * (zero[head] - zero[thorax]).norm()
         return points
 
-    def from_detections(self, observation, generator):
+    def from_detections(self, observation, generator, near: torch.Tensor | None = None):
         """The first frame's pose from the detector's keypoints: the pose fitted to their
         triangulation (:meth:`detected_joints`, :func:`~torchtrack.track.start.pose_from_keypoints`),
         then one search of a later frame around it and a polish, on the whole likelihood
@@ -173,7 +174,7 @@ class Initialiser:
         from .refine import polish
         from .start import pose_from_keypoints
 
-        joints = self.detected_joints(observation)
+        joints = self.detected_joints(observation, near)
         if joints is None:
             return None
         start = pose_from_keypoints(self.model.shape, joints.to(torch.float64).cpu()).to(device=self.device, dtype=self.dtype)
