@@ -42,9 +42,10 @@ def _table(title: str, names, label: str, values) -> None:
     print(f"| {label} | " + " | ".join(values) + " |")
 
 
-def with_person_mask(detector, foreground: torch.Tensor, images: torch.Tensor, cameras, points=None) -> torch.Tensor:
+def with_person_mask(detector, foreground: torch.Tensor, images: torch.Tensor, cameras, joints=None) -> torch.Tensor:
     """``foreground`` [V, 1, H, W] with the detector's person mask added, the person cut out
-    around ``points`` [P, 3] (mm) or, without them, as on a tracker's first frame."""
+    around the bones of ``joints`` [15, 3] (mm, the cone model's order) or, without them, as on a
+    tracker's first frame."""
     from torchtrack.observe.observation import Observation
     from torchtrack.track.detect import detect_person
     from torchtrack.track.locate import locate_person, scene_centre
@@ -52,12 +53,11 @@ def with_person_mask(detector, foreground: torch.Tensor, images: torch.Tensor, c
     V, _, H, W = foreground.shape
     observation = Observation(edges=torch.zeros_like(foreground), foreground=foreground.float(), image_size=(H, W),
                               foreground_source="background")
-    location = None
-    if points is None:
-        location = locate_person(observation.foreground, cameras, misses=1, near=scene_centre(cameras),
-                                 half_extent_mm=2500.0)
-        location = location if location.found else None
-    return detect_person(detector, observation, images, cameras, location, points).foreground
+    # as tracking looks for them: around the pose tracked last (0.9 m), or near the scene centre (2.5 m)
+    near, extent = (scene_centre(cameras), 2500.0) if joints is None else (joints[0].to(cameras.dtype), 900.0)
+    location = locate_person(observation.foreground, cameras, misses=1, near=near, half_extent_mm=extent)
+    location = location if location.found else None
+    return detect_person(detector, observation, images, cameras, location, joints).foreground
 
 
 def utrecht(frames: int, settings: PlateSettings, every: int = 2, detector=None) -> None:
@@ -143,10 +143,9 @@ def pose2sim(frames: int, scale: float, settings: PlateSettings, detector=None) 
         if detector is not None:
             from torchtrack.body import JOINT_NAMES
             from torchtrack.eval.keypoints import to_eval_joints
-            from torchtrack.track.detect import bone_samples
             joints = to_eval_joints(keypoints)[0][keypoints.frame_numbers.index(seq.frame_numbers[t])]
             assert joints.shape[0] == len(JOINT_NAMES)
-            masks = [with_person_mask(detector, m, images, seq.cameras, bone_samples(joints)) for m in masks]
+            masks = [with_person_mask(detector, m, images, seq.cameras, joints) for m in masks]
         for k, fg in enumerate(masks):
             hits, seen = points_on_foreground(pts, seq.cameras, fg)
             on[k] += hits.float()

@@ -281,11 +281,11 @@ class PoseCost(nn.Module):
         self.invalid_tolerance_mm, self.invalid_scale_mm = float(invalid_tolerance_mm), float(invalid_scale_mm)
         self.bidirectional_weight, self.coverage_points, self.render_tau = bidirectional_weight, coverage_points, render_tau
         self.limit_weight = limit_weight
-        #: [V, 15, 3] the detections the keypoint term reads, or None (no term).
-        self.keypoints = observed_keypoints(observation, cameras, opts["keypoint_weight"], dtype, device)
         self.keypoint_weight, self.keypoint_scale_mm = float(opts["keypoint_weight"]), float(opts["keypoint_scale_mm"])
-        self._keypoints = (None if self.keypoints is None else
-                           KeypointTerm(cameras.to(device=device, dtype=dtype), self.keypoints, self.keypoint_scale_mm))
+        detections = observed_keypoints(observation, cameras, self.keypoint_weight, dtype, device)
+        #: the keypoint term of the observation's detections (:class:`.keypoints.KeypointTerm`), or None
+        self._keypoints = (None if detections is None else
+                           KeypointTerm(cameras.to(device=device, dtype=dtype), detections, self.keypoint_scale_mm))
         if limits is None:
             from torchtrack.body.dofs import default_limits
             limits = default_limits(dtype=dtype, device=device)
@@ -369,7 +369,8 @@ class PoseCost(nn.Module):
         Returns:
             (traps [N, V, L, 4, 2] guarded, edge_n [N, V, L, 2], rows [N, V, L],
             cols [N, V, L] segment counts, invalid [N] bool or None; with
-            ``invalid_mode="soft"`` the penetration depths [N, 3] mm instead).
+            ``invalid_mode="soft"`` the penetration depths [N, 3] mm instead; joints
+            [N, 15, 3] mm, for the keypoint term).
         """
         state = self.model(particles)
         invalid = None
@@ -382,7 +383,7 @@ class PoseCost(nn.Module):
         traps = guard_trapezoids(traps, H, W)
         edge_n = fused.edge_counts(traps, self.edge_step, self.min_segments)
         rows, cols = fused.silhouette_counts(traps, self.silhouette_step, self.min_segments)
-        return traps, edge_n, rows, cols, invalid
+        return traps, edge_n, rows, cols, invalid, state.joints
 
     def _run_geometry(self, x: torch.Tensor):
         """:meth:`_geometry_tensors`, compiled where asked; a compile that fails (no working
@@ -427,7 +428,7 @@ class PoseCost(nn.Module):
         x = particles.to(self.edges.dtype)
         if self._uses_native(x):
             return self._native_terms(x)
-        traps, edge_n, rows, cols, invalid = self._run_geometry(x)
+        traps, edge_n, rows, cols, invalid, joints = self._run_geometry(x)
         if self.lookup == "nearest":
             edge, n_edge, sil, n_sil = self._nearest_terms(traps, edge_n, rows, cols)
         else:
@@ -455,8 +456,9 @@ class PoseCost(nn.Module):
         if self.limit_weight > 0:
             limit = self._limit_term(x)
             total = total + self.limit_weight * limit
-        keypoint = self._keypoint_term(x)
-        if keypoint is not None:
+        keypoint = None
+        if self._keypoints is not None:
+            keypoint = self._keypoints(joints)
             total = total + self.keypoint_weight * keypoint
         return CostTerms(edge, sil, valid, n_edge, n_sil, bidir, limit, total, depth, keypoint)
 
@@ -464,12 +466,6 @@ class PoseCost(nn.Module):
         """[N] the soft geometry penalty of penetration depths [N, 3] mm."""
         return soft_invalid_penalty(depth, self.invalid_penalty, self.invalid_tolerance_mm,
                                     self.invalid_scale_mm)
-
-    def _keypoint_term(self, x: torch.Tensor) -> torch.Tensor | None:
-        """[N] the keypoint term of ``x`` [N, 31] (:class:`.keypoints.KeypointTerm`), or None."""
-        if self._keypoints is None:
-            return None
-        return self._keypoints(self.model(x).joints)
 
     def _limit_term(self, x: torch.Tensor) -> torch.Tensor:
         """[N] the joint-limit penalty of ``x`` [N, 31]: squared excess beyond the limits."""
@@ -513,8 +509,9 @@ class PoseCost(nn.Module):
         if self.limit_weight > 0:
             limit = self._limit_term(x)
             total = total + self.limit_weight * limit
-        keypoint = self._keypoint_term(x)
-        if keypoint is not None:
+        keypoint = None
+        if self._keypoints is not None:     # the operator keeps its joints: forward kinematics here
+            keypoint = self._keypoints(self.model(x).joints)
             total = total + self.keypoint_weight * keypoint
         return CostTerms(edge, sil, valid, n_edge.long(), n_sil.long(), bidir, limit, total, depth, keypoint)
 
@@ -569,7 +566,7 @@ class PoseCost(nn.Module):
     def forward(self, particles: torch.Tensor) -> torch.Tensor:
         """[N, 31] particles -> [N] cost (lower is better)."""
         if (self._op_total is not None and self.limit_weight <= 0 and self.invalid_mode == "hard"
-                and self.keypoints is None
+                and self._keypoints is None
                 and type(particles) is torch.Tensor
                 and particles.dtype == self._dtype and particles.dim() == 2 and particles.shape[1] == 31
                 and not (particles.requires_grad and torch.is_grad_enabled())):

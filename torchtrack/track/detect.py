@@ -15,18 +15,16 @@ import dataclasses
 
 import torch
 
-from torchtrack.body import BONES
+from torchtrack.body import BONES, JOINT_NAMES
+from torchtrack.eval.coverage import bone_points
 
-__all__ = ["OTHERS_MM", "bone_samples", "detect_person", "tracked_keypoints"]
+__all__ = ["OTHERS_MM", "detect_person", "tracked_keypoints"]
 
 #: Hull voxels this far (mm) from the person's points belong to someone or something else.
 OTHERS_MM = 400.0
 
-
-def bone_samples(joints: torch.Tensor, samples: int = 8) -> torch.Tensor:
-    """[len(BONES) * samples, 3] points evenly along the model's bones of joints [15, 3]."""
-    s = torch.linspace(0, 1, samples, dtype=joints.dtype, device=joints.device)[:, None]
-    return torch.cat([joints[a] * (1 - s) + joints[b] * s for a, b in BONES])
+#: The cone model's bones by joint name, for :func:`~torchtrack.eval.coverage.bone_points`.
+_MODEL_BONES = tuple((JOINT_NAMES[a], JOINT_NAMES[b]) for a, b in BONES)
 
 
 def detect_person(detector, observation, images: torch.Tensor, cameras, location, joints: torch.Tensor | None = None):
@@ -50,7 +48,7 @@ def detect_person(detector, observation, images: torch.Tensor, cameras, location
     found = location is not None and location.found
     points = None
     if joints is not None and bool(torch.isfinite(joints).all()):
-        points = bone_samples(joints.to(cameras.K))
+        points = bone_points(joints.to(cameras.K), JOINT_NAMES, _MODEL_BONES, samples=8)
     elif found:
         points = location.points
     others = None
