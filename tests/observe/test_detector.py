@@ -1,6 +1,8 @@
 """The 2D keypoint detector (torchtrack.observe.detector) and the person's cut (track.detect)."""
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 import torch
 
@@ -156,3 +158,78 @@ def test_a_cut_showing_nobody_is_retried_in_the_whole_views():
     found = tracked_keypoints(tracker, _observation(3, 24, 32, "background"), sequence, 0, previous_pose=pose)
     assert tracker.detector.calls == [False, True]
     assert float(found.keypoints[..., 2].min()) == pytest.approx(0.9)
+
+
+class _PeopleDetector:
+    """Sees the people whose every joint projects inside a view's box and kept pixels, and answers
+    with the one nearest the box's centre (exact joints, no head top, as BlazePose); no mask."""
+
+    def __init__(self, cameras, people):
+        self.cameras, self.people = cameras, people
+
+    def detect(self, images, boxes, regions=None):
+        V, _, H, W = images.shape
+        keypoints = torch.zeros(V, 15, 3, dtype=torch.float64)
+        nearest = torch.full((V,), float("inf"), dtype=torch.float64)
+        for joints in self.people:
+            uv = self.cameras.project(joints[None]).uv[:, 0]                       # [V, 15, 2]
+            for v in range(V):
+                x0, y0, x1, y1 = boxes[v].tolist()
+                inside = ((uv[v, :, 0] >= x0) & (uv[v, :, 0] < x1) & (uv[v, :, 1] >= y0) & (uv[v, :, 1] < y1)).all()
+                if regions is not None and bool(inside):
+                    col, row = uv[v, :, 0].long().clamp(0, W - 1), uv[v, :, 1].long().clamp(0, H - 1)
+                    inside = regions[v, row, col].all()
+                off = float((uv[v].mean(0) - uv.new_tensor([x0 + x1, y0 + y1]) / 2).norm())
+                if bool(inside) and off < float(nearest[v]):
+                    keypoints[v, :, :2], keypoints[v, :, 2], nearest[v] = uv[v], 0.9, off
+        keypoints[:, 2, 2] = 0.0
+        return keypoints, None
+
+
+def _two_people_scene(person: int = 0):
+    """A tracker on 4 ring cameras, a phantom hull part at the scene centre that holds nobody, and
+    two people standing 0.9 m and 1.8 m from it whom the foreground does not show."""
+    from torchtrack.body import BodyModel, BodyShape, canonical_pose
+    from torchtrack.observe.settings import ObserveSettings
+    from torchtrack.track import Tracker, TrackerConfig, make_optimiser
+
+    cameras = ring_cameras(4, size=(320, 240))
+    model = BodyModel(BodyShape.default()).double()
+    people = [model(canonical_pose(model.shape, heading=h, translation=torch.tensor([x, y, 950.0]),
+                                   dtype=torch.float64)[None]).joints[0]
+              for h, x, y in ((0.3, 900.0, 0.0), (1.2, -1300.0, 1300.0))]
+    tracker = Tracker(model, cameras, make_optimiser("hpso"), config=TrackerConfig(person=person),
+                      observe_config=ObserveSettings(detector=DetectorSettings(name="mediapipe")))
+    tracker.detector = _PeopleDetector(cameras, people)
+    observation = _observation(4, 240, 320, "background")
+    phantom = torch.stack(torch.meshgrid(torch.linspace(-150, 150, 7), torch.linspace(-150, 150, 7),
+                                         torch.linspace(0, 1700, 35), indexing="ij"), -1).reshape(1, -1, 3).double()
+    uv = cameras.project(phantom).uv.round().long()
+    for v in range(4):
+        observation.foreground[v, 0, uv[v, 0, :, 1].clamp(0, 239), uv[v, 0, :, 0].clamp(0, 319)] = 1.0
+    from torchtrack.observe.background import dilate
+    observation = dataclasses.replace(observation, foreground=dilate(observation.foreground, 3))
+    return tracker, observation, people
+
+
+def test_the_first_person_is_the_nearest_one_the_detector_confirms():
+    """The hull's only part is a phantom (the detector finds nobody in its cut); the people the
+    foreground misses are found in cuts of the floor around the scene centre, nearest first, and
+    ``person`` = 1 chooses the second nearest."""
+    from types import SimpleNamespace
+
+    from torchtrack.track.detect import first_person
+
+    sequence = [SimpleNamespace(images=torch.rand(4, 3, 240, 320))]
+    for person in (0, 1):
+        tracker, observation, people = _two_people_scene(person)
+        assert tracker.locate(observation).found                       # the phantom, nearest the centre
+        found, location = first_person(tracker, observation, sequence, 0)
+        assert location.found
+        wanted = people[person][[j for j in range(15) if j != 2]].mean(0)
+        assert float((location.centre[:2] - wanted[:2]).norm()) < 200.0, (person, location.centre)
+        assert found.keypoints is not None and float(found.keypoints[..., 2].max()) == pytest.approx(0.9)
+    # without a detector: the hull's part, as the silhouettes alone see it
+    tracker.observe_config = dataclasses.replace(tracker.observe_config, detector=DetectorSettings(name="none"))
+    _, location = first_person(tracker, observation, sequence, 0)
+    assert location.found and float(location.centre[:2].norm()) < 100.0

@@ -57,9 +57,12 @@ def test_recordings_get_the_detector_where_it_is_installed(monkeypatch, capsys):
 
 
 @pytest.mark.slow
-def test_recording_starts_from_the_detector(tmp_path, capsys):
+@pytest.mark.parametrize("first", [0, 40])
+def test_recording_starts_from_the_detector(tmp_path, capsys, first):
     """--init auto on three frames of Pose2Sim's demo: the start and the body come from the
-    detector's triangulated keypoints, and the man's limbs end near the reference."""
+    detector's triangulated keypoints, and the man's limbs end near the reference. From frame 40
+    the plate-free foreground has no hull of the man (he keeps still) and a phantom of clutter
+    nearer the scene centre; the detector finds him in a cut of the floor."""
     from torchtrack.observe.detector import detector_available
     if not detector_available():
         pytest.skip("MediaPipe is not installed (pip install mediapipe==0.10.14, Python 3.8-3.12)")
@@ -69,14 +72,33 @@ def test_recording_starts_from_the_detector(tmp_path, capsys):
     root = shared_path("multiview", "pose2sim_multi")
     out = tmp_path / "run"
     code = main(["--videos", str(root / "videos"), "--calibration", str(root / "calibration" / "Calib.qca.txt"),
-                 "--scale", "0.25", "--init", "auto", "--frames", "0:3", "--quiet",
+                 "--scale", "0.25", "--init", "auto", "--frames", f"{first}:{first + 3}", "--quiet",
                  "--set", "observe.plate.samples=16", "--out", str(out)])
     err = capsys.readouterr().err
     assert code == 0, err
     assert "fitted to the detector's keypoints" in err
     joints = np.load(out / "joints.npy")
-    reference = keypoint_joints(root / "reference" / "man_0-100.trc", [0, 1, 2]).numpy()
+    reference = keypoint_joints(root / "reference" / "man_0-100.trc", [first, first + 1, first + 2]).numpy()
     limbs = [JOINT_NAMES.index(n) for n in ("l_elbow", "l_wrist", "r_elbow", "r_wrist",
                                             "l_knee", "l_ankle", "r_knee", "r_ankle")]
     error = np.linalg.norm(joints[:, limbs] - reference[:, limbs], axis=-1).mean()
     assert error < 90.0, error
+
+
+def test_a_hull_too_tall_for_a_person_gives_the_default_body(monkeypatch):
+    """Where the visual hull's height is not a person's (clutter joined to them, or a phantom),
+    the body stays the default adult and the line says why; a person's height scales it."""
+    from torchtrack.body import BodyShape
+    from torchtrack.body.fit import estimate_stature
+    from torchtrack.config import RunConfig, merge
+    from torchtrack.track import api
+
+    cfg = merge(RunConfig(), {"recording": {"videos": "v", "calibration": "c"},
+                              "observe": {"detector": {"name": "none"}}})
+    monkeypatch.setattr(api, "hull_stature", lambda tracker, sequence: (2400.0, 8))
+    shape, line = api.recording_shape(cfg, sequence=None, tracker=object())
+    assert shape.lengths.tolist() == BodyShape.default().lengths.tolist()
+    assert "2.40 m, is not a person's" in line
+    monkeypatch.setattr(api, "hull_stature", lambda tracker, sequence: (1600.0, 8))
+    shape, line = api.recording_shape(cfg, sequence=None, tracker=object())
+    assert abs(estimate_stature(shape.lengths) - 1600.0) < 50.0 and "1.60 m" in line

@@ -99,7 +99,7 @@ def recording_shape(cfg: RunConfig, sequence, tracker=None):
     """The subject's body of a recording (see :class:`~torchtrack.data.recording.RecordingConfig`),
     and a line saying where it came from."""
     from torchtrack.body import BodyShape
-    from torchtrack.track.start import keypoint_joints, shape_from_height, shape_from_keypoints
+    from torchtrack.track.start import STATURE_RANGE_MM, keypoint_joints, shape_from_height, shape_from_keypoints
 
     rc = cfg.recording
     init = cfg.tracker.init
@@ -130,10 +130,14 @@ def recording_shape(cfg: RunConfig, sequence, tracker=None):
                                f"--shape FILE to set it)")
     if rc.shape == "auto" and tracker is not None:
         stature, seen = hull_stature(tracker, sequence)
-        if stature is not None:
+        low, high = STATURE_RANGE_MM             # beyond them the hull holds clutter, or misses
+        if stature is not None and low <= stature <= high:
             shape = shape_from_height(stature)
             return shape, (f"body shape: the default adult scaled to the visual hull's height over the first "
                            f"{seen} frames ({stature / 1000:.2f} m; --height H or --shape FILE to set it)")
+        if stature is not None:
+            return BodyShape.default(), (f"body shape: the default adult (1.75 m); the visual hull's height, "
+                                         f"{stature / 1000:.2f} m, is not a person's (--height H to set it)")
     return BodyShape.default(), "body shape: the default adult (1.75 m)"
 
 
@@ -152,20 +156,18 @@ def _stature_frames(sequence, seconds: float) -> list[int]:
 def detected_joints_over(tracker, sequence, seconds: float = 0.5) -> list:
     """The triangulated detections ([15, 3] mm each, :meth:`Initialiser.detected_joints`) of the
     frames of :func:`_stature_frames` over the first ``seconds`` where every joint is found; the
-    person is cut out by their hull (the first frame's chosen person, then the one nearest them),
-    or where the foreground shows nobody, looked for in the whole views."""
-    from torchtrack.track.detect import tracked_keypoints
+    person is the one :func:`~torchtrack.track.detect.first_person` chooses on the first frame,
+    then the one nearest them."""
+    from torchtrack.track.detect import first_person
 
     found, first = [], None
     for t in _stature_frames(sequence, seconds):
-        observation = tracker.observation(sequence, t)
-        location = tracker.locate(observation, None if first is None else first.centre)
-        if location.found:
-            first = first or location
-        else:           # nobody on the foreground (a person who keeps still): the whole views
-            location = None
-        joints = tracker.detected_joints(tracked_keypoints(tracker, observation, sequence, t, location),
-                                         None if location is None else location.points)
+        observation, location = first_person(tracker, tracker.observation(sequence, t), sequence, t,
+                                             None if first is None else first.centre)
+        if not location.found:
+            continue
+        first = first or location
+        joints = tracker.detected_joints(observation, location.points)
         if joints is not None:
             found.append(joints.to(torch.float64).cpu())
     return found

@@ -8,6 +8,11 @@ go into the observation (``Observation.keypoints``), which the likelihood's keyp
 with ``segment`` (:class:`~torchtrack.observe.detector.DetectorSettings`) the detector's person
 mask is added to a foreground computed from a background model (not to masks the user gave): a
 person who keeps still is part of a background estimated from the recording itself.
+
+:func:`first_person` chooses whom to track on the first frame: the nearest part of the visual
+hull whose cut the detector confirms as a person (their keypoints triangulate), else a person the
+detector finds in the whole views. A foreground estimated without plates can break a still
+person's hull into pieces and join clutter into a phantom; the detector tells them apart.
 """
 from __future__ import annotations
 
@@ -18,10 +23,21 @@ import torch
 from torchtrack.body import BONES, JOINT_NAMES
 from torchtrack.eval.coverage import bone_points
 
-__all__ = ["OTHERS_MM", "detect_person", "tracked_keypoints"]
+__all__ = ["CANDIDATES", "MIN_JOINTS", "OTHERS_MM", "detect_person", "first_person", "floor_cuts", "tracked_keypoints"]
 
 #: Hull voxels this far (mm) from the person's points belong to someone or something else.
 OTHERS_MM = 400.0
+
+#: Parts of the first frame's hull tried, nearest first, before the whole views are searched.
+CANDIDATES = 4
+
+#: Joints whose detections must triangulate (two or more views agreeing) for a cut to show a person.
+MIN_JOINTS = 10
+
+#: Where :func:`first_person` also looks for people the hull misses: upright cylinders (radius
+#: ``CUT_RADIUS_MM``, up to 2 m above z = 0) on rings every ``RING_MM`` out to ``REACH_MM``
+#: around the chosen point, nearest first.
+RING_MM, REACH_MM, CUT_RADIUS_MM = 600.0, 2400.0, 450.0
 
 #: The cone model's bones by joint name, for :func:`~torchtrack.eval.coverage.bone_points`.
 _MODEL_BONES = tuple((JOINT_NAMES[a], JOINT_NAMES[b]) for a, b in BONES)
@@ -96,3 +112,124 @@ def tracked_keypoints(tracker, observation, sequence, t: int, location=None, pre
         # the cut around the last pose or the hull showed nobody: every view whole
         found = detect_person(tracker.detector, observation, images, tracker.cameras, None, None)
     return found
+
+
+def _confirmed(tracker, observation, near: torch.Tensor | None) -> torch.Tensor | None:
+    """[15, 3] the observation's keypoints triangulated (NaN where unseen) if at least
+    :data:`MIN_JOINTS` of them are seen by agreeing views, most of them by three or more (two
+    of four views can agree on a ghost of two people at the same height), else None."""
+    from torchtrack.cameras.triangulate import triangulate
+
+    if observation.keypoints is None:
+        return None
+    points, inliers = triangulate(tracker.cameras, observation.keypoints, near=near)
+    found = torch.isfinite(points).all(-1)
+    if int(found.sum()) < MIN_JOINTS:
+        return None
+    views = inliers.sum(0)[found]
+    return points if float(views.double().median()) >= min(3, tracker.cameras.num_views) else None
+
+
+def _cylinder(xy: torch.Tensor, low: float = 0.0, high: float = 2000.0) -> torch.Tensor:
+    """[P, 3] points on an upright cylinder of radius :data:`CUT_RADIUS_MM` (less the 150 mm that
+    :func:`~torchtrack.observe.detector.person_boxes` adds around each) about ``xy`` [2] world mm,
+    from z = ``low`` to ``high``."""
+    import math
+
+    ring = torch.linspace(0.0, 2.0 * math.pi, 9, dtype=xy.dtype, device=xy.device)[:-1]
+    offsets = torch.cat([xy.new_zeros(1, 2), (CUT_RADIUS_MM - 150.0) * torch.stack([ring.cos(), ring.sin()], 1)])
+    heights = torch.linspace(low, high, max(2, int((high - low) // 250.0) + 1), dtype=xy.dtype, device=xy.device)
+    flat = (xy + offsets)[:, None, :].expand(-1, len(heights), -1)
+    return torch.cat([flat, heights[None, :, None].expand(len(offsets), -1, 1)], -1).reshape(-1, 3)
+
+
+def floor_cuts(point: torch.Tensor) -> list[tuple[float, torch.Tensor]]:
+    """Upright cylinders (:func:`_cylinder`, up to 2 m above z = 0) to cut the views around,
+    nearest ``point`` [3] (world mm, z up) first: ``(horizontal distance mm, [P, 3] points)``
+    each, on rings :data:`RING_MM` apart out to :data:`REACH_MM`."""
+    import math
+
+    cuts = []
+    for k in range(int(REACH_MM // RING_MM) + 1):
+        count = max(1, round(2.0 * math.pi * k))            # about RING_MM apart on the ring
+        for a in range(count):
+            angle = 2.0 * math.pi * a / count
+            xy = point[:2] + k * RING_MM * point.new_tensor([math.cos(angle), math.sin(angle)])
+            cuts.append((k * RING_MM, _cylinder(xy)))
+    return cuts
+
+
+def first_person(tracker, observation, sequence, t: int, near: torch.Tensor | None = None):
+    """The first frame's person: ``(observation with their keypoints, PersonLocation)``.
+
+    The people are those the detector confirms (:func:`_confirmed`) in these cuts of the views:
+    the hull's :data:`CANDIDATES` parts nearest the chosen point (``near`` [3] world mm; default
+    the tracker's chosen point or the scene centre); then upright cylinders on the floor around
+    that point (:func:`floor_cuts`, in a world with z up and the cameras above z = 0), nearest
+    first, as far out as one could hold someone nearer than those found; and where these confirm
+    nobody, the whole views (the person MediaPipe picks in each). A foreground estimated without
+    plates can miss a still person's hull and join clutter into phantoms; the detector tells them
+    apart. The same person found twice counts once. They are ranked by how far their joints'
+    centre lies from the point, and the ``tracker.config.person``-th (with ``near``: the nearest)
+    is tracked, located by their hull on the foreground with their mask added (or, where that
+    misses them, by their joints). Where the detector confirms nobody, or without a detector, the
+    hull part :meth:`Tracker.locate` finds (which may be not found: nobody on the foreground).
+    """
+    from torchtrack.track.locate import PersonLocation, scene_centre
+
+    if not tracker.observe_config.detector.enabled or sequence is None:
+        return observation, tracker.locate(observation, near_person=near)
+    if tracker.detector is None:
+        from torchtrack.observe.detector import PoseDetector
+        tracker.detector = PoseDetector(tracker.observe_config.detector)
+    images, cameras = sequence[t].images, tracker.cameras
+    point = near if near is not None else tracker.config.person_near
+    point = scene_centre(cameras) if point is None else torch.as_tensor(point).to(cameras.K)
+    wanted = 0 if near is not None else int(tracker.config.person)
+    people = []                          # (distance, observation, location or None, joints)
+
+    def add(seen, location, hull_part: bool) -> None:
+        joints = _confirmed(tracker, seen, location.points)
+        if joints is None:
+            return
+        joints = joints[torch.isfinite(joints).all(-1)]
+        centre = joints.mean(0)
+        if all(float((centre - j.mean(0)).norm()) > OTHERS_MM for _, _, _, j in people):
+            people.append((float((centre[:2] - point[:2]).norm()), seen, location if hull_part else None, joints))
+            people.sort(key=lambda p: p[0])
+
+    hull = None
+    for rank in range(CANDIDATES):
+        location = tracker.locate(observation, near_person=near, rank=rank)
+        if not location.found:
+            break
+        hull = torch.cat([location.points, location.others]) if hull is None else hull
+        add(detect_person(tracker.detector, observation, images, cameras, location), location, True)
+    empty = point.new_zeros(0, 3)
+    above = float(cameras.centres[:, 2].mean()) > 0.0       # a floor at z = 0, z up: the cuts hold people
+    for distance, points in floor_cuts(point) if above else []:
+        if len(people) > wanted and distance - CUT_RADIUS_MM > people[wanted][0]:
+            break
+        cut = PersonLocation(True, points.mean(0), 0.0, 2000.0, points.shape[0], cameras.num_views, points,
+                             empty if hull is None else hull)
+        add(detect_person(tracker.detector, observation, images, cameras, cut), cut, False)
+    if len(people) <= wanted:          # the whole views: the person MediaPipe picks in each
+        whole = detect_person(tracker.detector, observation, images, cameras, None, None)
+        add(whole, PersonLocation(True, point, 0.0, 0.0, 0, cameras.num_views, None, empty), False)
+    if len(people) <= wanted:          # the detector confirms nobody: the hull part, as without it
+        location = tracker.locate(observation, near_person=near)
+        return (detect_person(tracker.detector, observation, images, cameras, location) if location.found
+                else observation), location
+    _, seen, location, joints = people[wanted]
+    if location is not None:
+        return seen, location
+    # found in a floor cut or the whole views: their hull on the foreground with their mask added,
+    # else a cylinder about their joints, cut out again around them
+    location = tracker.locate(seen, near_person=joints.mean(0))
+    if not (location.found and bool((torch.cdist(joints, location.points).min(1).values < OTHERS_MM).all())):
+        z = joints[:, 2]
+        points = _cylinder(joints.mean(0)[:2], float(z.min()) - 150.0, float(z.max()) + 350.0) if above else joints
+        location = PersonLocation(True, joints.mean(0), float(z.min()), float(z.max()), joints.shape[0],
+                                  cameras.num_views, points, empty if hull is None else hull)
+    again = detect_person(tracker.detector, seen, images, cameras, location)
+    return (again if _confirmed(tracker, again, location.points) is not None else seen), location

@@ -25,7 +25,7 @@ from torchtrack.observe.settings import ObserveSettings
 
 from .backtrack import BacktrackSettings, backtrack, joint_gap_mm
 from .costs import CountingCost, MotionPrior, pose_spread_of as _spread
-from .detect import tracked_keypoints
+from .detect import first_person, tracked_keypoints
 from .init import Initialiser, InitSearches
 from .observer import Observer
 from .locate import PersonLocation, locate_person
@@ -380,23 +380,23 @@ class Tracker(Initialiser):
             import sys
             print(line, file=sys.stderr, flush=True)
 
-    def locate(self, observation, near_person=None) -> PersonLocation:
+    def locate(self, observation, near_person=None, rank: int | None = None) -> PersonLocation:
         """The person's :class:`PersonLocation` in ``observation``: the chosen person (``person_near``,
         ``person``) on the first frame, then the one nearest where the tracked person was; with
-        ``near_person`` ([3] world mm), the one nearest that point, as for a person tracked there."""
-        near, rank = self.config.person_near, int(self.config.person)
+        ``near_person`` ([3] world mm), the one nearest that point, as for a person tracked there;
+        with ``rank``, the rank-th nearest hull part instead (0: the nearest)."""
+        near, chosen = self.config.person_near, int(self.config.person)
         last = self._last_centre if near_person is None else near_person
         if last is not None:
-            near, rank = last, 0       # the person already tracked: the one nearest where they were
+            near, chosen = last, 0     # the person already tracked: the one nearest where they were
         if near is not None:
             near = torch.as_tensor(near, dtype=self.cameras.dtype, device=self.device)
-        # the first search for a chosen person (near the scene centre or a given point) looks
-        # 2.5 m around it, whoever is nearest; a person already tracked is looked for 0.9 m
-        # around where they were
+        # the first search for a chosen person (near the scene centre or a given point) looks 2.5 m
+        # around it, whoever is nearest; a person already tracked is looked for 0.9 m around them
         extent = 1200.0 if near is None else (900.0 if last is not None else 2500.0)
         return locate_person(observation.foreground, self.cameras, min_pixels=self.config.lost_min_pixels,
                              min_views=self.config.lost_min_views, misses=self.config.locate_misses,
-                             near=near, half_extent_mm=extent, rank=rank)
+                             near=near, half_extent_mm=extent, rank=chosen if rank is None else rank)
 
     def with_keypoints(self, observation, sequence, t: int, location: PersonLocation | None = None,
                        previous_pose: torch.Tensor | None = None):
@@ -434,8 +434,10 @@ class Tracker(Initialiser):
         observe_seconds = time.perf_counter() - t0
         generator = self.generator(t)
         location = None
-        if previous_pose is not None or int(usable_views(observation, self.config).sum()) < self.config.lost_min_views:
-            observation = self.with_keypoints(observation, sequence, t, previous_pose=previous_pose)  # no hull: whole views
+        if previous_pose is not None:
+            observation = self.with_keypoints(observation, sequence, t, previous_pose=previous_pose)
+        else:
+            observation, location = first_person(self, observation, sequence, t)   # whom to track
         lost = int(usable_views(observation, self.config).sum()) < self.config.lost_min_views
         evaluations = 0
         researches, suspect, moved, fresh = 0, False, 0.0, False
@@ -445,11 +447,9 @@ class Tracker(Initialiser):
             pose = previous_pose if previous_pose is not None else None
             state = None
         elif previous_pose is None:
-            location = self.locate(observation)
             if not location.found:
                 lost, pose = True, None
             else:
-                observation = self.with_keypoints(observation, sequence, t, location=location)
                 self._say(f"init ({self.config.init}): the person found at "
                           f"{[round(float(v)) for v in location.centre]} mm, {location.top - location.bottom:.0f} mm tall")
                 t_init = time.perf_counter()
