@@ -10,6 +10,7 @@ from torchtrack.body.dofs import DOF_NAMES, default_limits
 from torchtrack.body.fit import (MIRROR_JOINTS, PRIOR_DOFS, PoseFit, estimate_stature, fit_body_shape, fit_pose, flip_facing,
                                  initial_poses, joint_lengths)
 from torchtrack.body.model import BodyModel
+from torchtrack.body.model import JOINT_NAMES
 from torchtrack.body.pose import canonical_pose
 from torchtrack.body.shape import BodyShape
 
@@ -201,6 +202,25 @@ def test_fit_body_shape_recovers_lengths():
     assert (per_frame[:, used] - shape.lengths[used]).abs().max() < 1e-6
     # and the fitted body reproduces the joints
     assert fit_pose(fitted, joints, return_residual=True).residual.mean() < 1.0
+
+
+def test_fit_body_shape_measures_each_length_where_its_joints_are_seen():
+    """Frames with joints missing (NaN, as detections two views cannot confirm) still measure
+    the lengths whose joints they see; a length no frame measures is an error naming the joints."""
+    shape = odd_shape()
+    joints = joints_of(shape, random_poses(shape, 12, seed=9)).clone()
+    J = {n: i for i, n in enumerate(JOINT_NAMES)}
+    joints[0::3, J["l_knee"]] = float("nan")
+    joints[1::3, J["r_ankle"]] = float("nan")
+    joints[2::3, J["pelvis"]] = float("nan")
+    fitted = fit_body_shape(joints)
+    used = [i for i in range(18) if i not in (4, 8, 12, 16)]
+    assert (fitted.lengths[used] - shape.lengths[used]).abs().max() < 1.0
+    joints[:, J["l_wrist"]] = float("nan")                     # the left forearm: never seen
+    with pytest.raises(ValueError, match="the detector's keypoints: no frame sees both joints"):
+        fit_body_shape(joints, where="the detector's keypoints")
+    symmetric = fit_body_shape(joints, symmetric=True)          # the right forearm (15) stands in for the left (11)
+    assert float(symmetric.lengths[11]) == float(symmetric.lengths[15]) == pytest.approx(float(shape.lengths[15]), abs=1.0)
 
 
 def test_fit_body_shape_radii_and_stature():

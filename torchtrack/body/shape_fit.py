@@ -49,8 +49,9 @@ _DEFAULT_STATURE_MM = 1750.0
 
 
 # ============================================================================ inputs
-def _joints_of(motion_or_joints, what: str = "joints") -> torch.Tensor:
-    """[T, 15, 3] floating tensor from a Motion-like object (``.joints``) or a tensor."""
+def _joints_of(motion_or_joints, what: str = "joints", missing: bool = False) -> torch.Tensor:
+    """[T, 15, 3] floating tensor from a Motion-like object (``.joints``) or a tensor; with
+    ``missing``, NaN (a joint not seen) is allowed."""
     joints = getattr(motion_or_joints, "joints", motion_or_joints)
     if not isinstance(joints, torch.Tensor):
         try:
@@ -66,8 +67,9 @@ def _joints_of(motion_or_joints, what: str = "joints") -> torch.Tensor:
         raise ValueError(f"expected {what} [T, 15, 3] with T >= 1, got 0 frames")
     if not joints.is_floating_point():
         raise TypeError(f"expected floating-point {what}, got {joints.dtype}")
-    if not torch.isfinite(joints).all():
-        bad = (~torch.isfinite(joints)).flatten(1).any(1).nonzero().flatten()[:5].tolist()
+    wrong = joints.isinf() if missing else ~torch.isfinite(joints)
+    if bool(wrong.any()):
+        bad = wrong.flatten(1).any(1).nonzero().flatten()[:5].tolist()
         raise ValueError(f"{what} must be finite; frames {bad} (first ones) are not")
     return joints
 
@@ -138,12 +140,13 @@ def _radii_table(radii, default_limbs: torch.Tensor) -> torch.Tensor:
 
 
 def fit_body_shape(motion_or_joints, *, radii=None, stature_scale: bool = True,
-                   symmetric: bool = False) -> BodyShape:
+                   symmetric: bool = False, where: str = "fit_body_shape") -> BodyShape:
     """The subject's body model from motion capture.
 
     Lengths are the medians over frames of the joint distances of :func:`joint_lengths` (each
     model length is exactly one such distance, see the module docstring), so a motion generated
-    by the model itself gives back its lengths. Cross-sections: x/y scales are those of
+    by the model itself gives back its lengths; a frame with a joint missing (NaN) counts for the
+    lengths it does measure. Cross-sections: x/y scales are those of
     :meth:`BodyShape.default`; radii come from ``radii`` where given, the rest from the default
     adult, scaled to the fitted stature (:func:`estimate_stature`) when ``stature_scale``.
 
@@ -154,14 +157,20 @@ def fit_body_shape(motion_or_joints, *, radii=None, stature_scale: bool = True,
             (radius at each cone's origin and far end, mm) or a full [10, 4] limbs table.
         stature_scale: scale the default radii by fitted stature / 1750 mm.
         symmetric: average each left/right length pair.
+        where: what the joints are, for the error message.
     Returns:
         :class:`BodyShape` (float64).
+    Raises:
+        ValueError: a length that no frame measures (``where`` names the joints).
     """
-    joints = _joints_of(motion_or_joints).to(torch.float64)
-    lengths = joint_lengths(joints).median(dim=0).values.cpu()               # [18]
-    if symmetric:
+    joints = _joints_of(motion_or_joints, missing=True).to(torch.float64)
+    lengths = joint_lengths(joints).nanmedian(dim=0).values.cpu()            # [18]
+    if symmetric:                        # the pair's mean, or the one side measured
         for a, b in _MIRROR_LENGTHS:
-            lengths[a] = lengths[b] = (lengths[a] + lengths[b]) / 2
+            lengths[a] = lengths[b] = lengths[[a, b]].nanmean()
+    unmeasured = [i for i in range(NUM_LENGTHS) if not bool(torch.isfinite(lengths[i]))]
+    if unmeasured:
+        raise ValueError(f"{where}: no frame sees both joints of the lengths {unmeasured} to fit a body shape to")
     bad = [name for i, name in enumerate(("torso", "l_hip_offset", "", "", "", "r_hip_offset"))
            if name and lengths[i] <= 0]
     if bad:

@@ -154,23 +154,33 @@ def _stature_frames(sequence, seconds: float) -> list[int]:
 
 
 def detected_joints_over(tracker, sequence, seconds: float = 0.5) -> list:
-    """The triangulated detections ([15, 3] mm each, :meth:`Initialiser.detected_joints`) of the
-    frames of :func:`_stature_frames` over the first ``seconds`` where every joint is found; the
-    person is the one :func:`~torchtrack.track.detect.first_person` chooses on the first frame,
-    then the one nearest them."""
-    from torchtrack.track.detect import first_person
+    """The triangulated detections ([15, 3] mm each, :meth:`Initialiser.detected_joints`, NaN
+    where fewer than three views agree: two views cannot tell a wrong detection) of the frames of
+    :func:`_stature_frames` over the first ``seconds`` where at least
+    :data:`~torchtrack.track.detect.MIN_JOINTS` joints are found; the person is the one
+    :func:`~torchtrack.track.detect.first_person` chooses on the first frame, then the one
+    nearest them, and a frame whose person is more than :data:`STEP_MM` from the last one found
+    is left out (someone else)."""
+    from torchtrack.track.detect import MIN_JOINTS, first_person
 
-    found, first = [], None
+    found, centre = [], None
     for t in _stature_frames(sequence, seconds):
-        observation, location = first_person(tracker, tracker.observation(sequence, t), sequence, t,
-                                             None if first is None else first.centre)
+        observation, location = first_person(tracker, tracker.observation(sequence, t), sequence, t, centre)
         if not location.found:
             continue
-        first = first or location
-        joints = tracker.detected_joints(observation, location.points)
-        if joints is not None:
-            found.append(joints.to(torch.float64).cpu())
+        joints = tracker.detected_joints(observation, location.points, min_views=3, complete=False)
+        seen = None if joints is None else joints[torch.isfinite(joints).all(-1)]
+        if seen is None or seen.shape[0] < MIN_JOINTS:
+            continue
+        if centre is not None and float((seen.mean(0) - centre).norm()) > STEP_MM:
+            continue
+        centre = seen.mean(0)
+        found.append(joints.to(torch.float64).cpu())
     return found
+
+
+#: How far (mm) the person's joints' centre may move between two of the body's frames.
+STEP_MM = 500.0
 
 
 def hull_stature(tracker, sequence, seconds: float = 1.0) -> tuple[float | None, int]:

@@ -23,7 +23,7 @@ import torch
 from torchtrack.body import BONES, JOINT_NAMES
 from torchtrack.eval.coverage import bone_points
 
-__all__ = ["CANDIDATES", "MIN_JOINTS", "OTHERS_MM", "detect_person", "first_person", "floor_cuts", "tracked_keypoints"]
+__all__ = ["CANDIDATES", "MIN_JOINTS", "OTHERS_MM", "SAME_PERSON_MM", "detect_person", "first_person", "floor_cuts", "tracked_keypoints"]
 
 #: Hull voxels this far (mm) from the person's points belong to someone or something else.
 OTHERS_MM = 400.0
@@ -33,6 +33,10 @@ CANDIDATES = 4
 
 #: Joints whose detections must triangulate (two or more views agreeing) for a cut to show a person.
 MIN_JOINTS = 10
+
+#: How far (mm, median over the joints) a view's detection rays may pass from a triangulated
+#: skeleton and still show that person.
+SAME_PERSON_MM = 150.0
 
 #: Where :func:`first_person` also looks for people the hull misses: upright cylinders (radius
 #: ``CUT_RADIUS_MM``, up to 2 m above z = 0) on rings every ``RING_MM`` out to ``REACH_MM``
@@ -115,19 +119,27 @@ def tracked_keypoints(tracker, observation, sequence, t: int, location=None, pre
 
 
 def _confirmed(tracker, observation, near: torch.Tensor | None) -> torch.Tensor | None:
-    """[15, 3] the observation's keypoints triangulated (NaN where unseen) if at least
-    :data:`MIN_JOINTS` of them are seen by agreeing views, most of them by three or more (two
-    of four views can agree on a ghost of two people at the same height), else None."""
+    """[15, 3] the observation's keypoints triangulated (NaN where unseen) where they show one
+    person, else None: at least :data:`MIN_JOINTS` of them are seen by two agreeing views, and at
+    least three views (all, with fewer) show that skeleton, their detections' rays passing within
+    :data:`SAME_PERSON_MM` of its joints at the median. Two views can agree on a ghost: the
+    joints of two people at the same height seen one in each, which the other views then
+    contradict."""
     from torchtrack.cameras.triangulate import triangulate
 
     if observation.keypoints is None:
         return None
-    points, inliers = triangulate(tracker.cameras, observation.keypoints, near=near)
+    points, _ = triangulate(tracker.cameras, observation.keypoints, near=near)
     found = torch.isfinite(points).all(-1)
     if int(found.sum()) < MIN_JOINTS:
         return None
-    views = inliers.sum(0)[found]
-    return points if float(views.double().median()) >= min(3, tracker.cameras.num_views) else None
+    kp = observation.keypoints.to(points)
+    origins, directions = tracker.cameras.rays(kp[..., :2])                           # [V, K, 3]
+    miss = torch.linalg.cross(points[None] - origins, directions, dim=-1).norm(dim=-1)  # [V, K] mm
+    seen = (kp[..., 2] > 0) & found[None]
+    miss = torch.where(seen, miss, torch.full_like(miss, float("nan")))
+    showing = (seen.sum(1) >= MIN_JOINTS // 2) & (miss.nanmedian(1).values < SAME_PERSON_MM)
+    return points if int(showing.sum()) >= min(3, tracker.cameras.num_views) else None
 
 
 def _cylinder(xy: torch.Tensor, low: float = 0.0, high: float = 2000.0) -> torch.Tensor:
@@ -221,15 +233,21 @@ def first_person(tracker, observation, sequence, t: int, near: torch.Tensor | No
         return (detect_person(tracker.detector, observation, images, cameras, location) if location.found
                 else observation), location
     _, seen, location, joints = people[wanted]
-    if location is not None:
-        return seen, location
-    # found in a floor cut or the whole views: their hull on the foreground with their mask added,
-    # else a cylinder about their joints, cut out again around them
-    location = tracker.locate(seen, near_person=joints.mean(0))
-    if not (location.found and bool((torch.cdist(joints, location.points).min(1).values < OTHERS_MM).all())):
-        z = joints[:, 2]
-        points = _cylinder(joints.mean(0)[:2], float(z.min()) - 150.0, float(z.max()) + 350.0) if above else joints
+    if location is None:          # found in a floor cut or the whole views: their hull, with their mask
+        location = tracker.locate(seen, near_person=joints.mean(0))
+        if not (location.found and bool((torch.cdist(joints, location.points).min(1).values < OTHERS_MM).all())):
+            location = None
+    if not above:
+        return seen, location if location is not None else PersonLocation(
+            True, joints.mean(0), float(joints[:, 2].min()), float(joints[:, 2].max()), joints.shape[0],
+            cameras.num_views, joints, empty if hull is None else hull)
+    # cut out again around all of them: a hull part or a cut can hold only some (a still person's
+    # hull is broken up), and BlazePose then places the joints it does not see inside the cut
+    z = joints[:, 2]
+    body = _cylinder(joints.mean(0)[:2], min(0.0, float(z.min()) - 150.0), float(z.max()) + 350.0)
+    if location is None:
         location = PersonLocation(True, joints.mean(0), float(z.min()), float(z.max()), joints.shape[0],
-                                  cameras.num_views, points, empty if hull is None else hull)
-    again = detect_person(tracker.detector, seen, images, cameras, location)
-    return (again if _confirmed(tracker, again, location.points) is not None else seen), location
+                                  cameras.num_views, body, empty if hull is None else hull)
+    cut = dataclasses.replace(location, points=torch.cat([location.points, body.to(location.points)]))
+    again = detect_person(tracker.detector, seen, images, cameras, cut)
+    return (again if _confirmed(tracker, again, cut.points) is not None else seen), location

@@ -55,11 +55,9 @@ def keypoint_joints(path: str | Path, frame_numbers) -> torch.Tensor:
 
 
 def shape_from_keypoints(joints: torch.Tensor, where: str = "keypoints") -> BodyShape:
-    """The subject's body from joints [T, 15, 3] mm (frames with NaN are left out)."""
-    good = torch.isfinite(joints).all(-1).all(-1)
-    if not bool(good.any()):
-        raise ValueError(f"{where}: no frame with all 15 joints to fit a body shape to")
-    shape = fit_body_shape(joints[good], symmetric=True)
+    """The subject's body from joints [T, 15, 3] mm (NaN where a joint is not seen): each length
+    is the median over the frames that see both of its joints."""
+    shape = fit_body_shape(joints, symmetric=True, where=where)
     from torchtrack.body.fit import estimate_stature
     stature = estimate_stature(shape.lengths)
     lo, hi = STATURE_RANGE_MM
