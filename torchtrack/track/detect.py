@@ -9,10 +9,10 @@ with ``segment`` (:class:`~torchtrack.observe.detector.DetectorSettings`) the de
 mask is added to a foreground computed from a background model (not to masks the user gave): a
 person who keeps still is part of a background estimated from the recording itself.
 
-:func:`first_person` chooses whom to track on the first frame: the nearest part of the visual
-hull whose cut the detector confirms as a person (their keypoints triangulate), else a person the
-detector finds in the whole views. A foreground estimated without plates can break a still
-person's hull into pieces and join clutter into a phantom; the detector tells them apart.
+:func:`first_person` chooses whom to track on the first frame: the person nearest the chosen
+point whom the detector shows in a cut of a hull part, of the floor around that point, or of the
+whole views. A foreground estimated without plates can break a still person's hull into pieces
+and join clutter into a phantom; the detector tells them apart.
 """
 from __future__ import annotations
 
@@ -174,18 +174,19 @@ def floor_cuts(point: torch.Tensor) -> list[tuple[float, torch.Tensor]]:
 def first_person(tracker, observation, sequence, t: int, near: torch.Tensor | None = None):
     """The first frame's person: ``(observation with their keypoints, PersonLocation)``.
 
-    The people are those the detector confirms (:func:`_confirmed`) in these cuts of the views:
-    the hull's :data:`CANDIDATES` parts nearest the chosen point (``near`` [3] world mm; default
-    the tracker's chosen point or the scene centre); then upright cylinders on the floor around
-    that point (:func:`floor_cuts`, in a world with z up and the cameras above z = 0), nearest
-    first, as far out as one could hold someone nearer than those found; and where these confirm
-    nobody, the whole views (the person MediaPipe picks in each). A foreground estimated without
-    plates can miss a still person's hull and join clutter into phantoms; the detector tells them
-    apart. The same person found twice counts once. They are ranked by how far their joints'
-    centre lies from the point, and the ``tracker.config.person``-th (with ``near``: the nearest)
-    is tracked, located by their hull on the foreground with their mask added (or, where that
-    misses them, by their joints). Where the detector confirms nobody, or without a detector, the
-    hull part :meth:`Tracker.locate` finds (which may be not found: nobody on the foreground).
+    The people are those the detector shows (:func:`_confirmed`) in these cuts of the views: the
+    hull's :data:`CANDIDATES` parts nearest the chosen point (``near`` [3] world mm; default the
+    tracker's chosen point or the scene centre); then upright cylinders on the floor around that
+    point (:func:`floor_cuts`, in a world with z up and the cameras above z = 0), nearest first,
+    as far out as one could hold someone nearer than those found; and where these show nobody,
+    the whole views (the person MediaPipe picks in each). A foreground estimated without plates
+    can miss a still person's hull and join clutter into phantoms; the detector tells them apart.
+    The same person found twice counts once. They are ranked by how far their joints' centre lies
+    from the point, and the ``tracker.config.person``-th (with ``near``: the nearest) is tracked:
+    located by their hull on the foreground with their mask added (or, where that misses them,
+    by a cylinder about their joints), and cut out again around all their joints for the
+    detections returned. Where the detector shows nobody, or without a detector, the hull part
+    :meth:`Tracker.locate` finds (which may be not found: nobody on the foreground).
     """
     from torchtrack.track.locate import PersonLocation, scene_centre
 
