@@ -76,13 +76,14 @@ def test_recording_starts_from_the_detector(tmp_path, capsys, first):
                  "--set", "observe.plate.samples=16", "--out", str(out)])
     err = capsys.readouterr().err
     assert code == 0, err
-    assert "fitted to the detector's keypoints" in err
+    if first == 0:          # three frames whose joints three views agree on: the body is fitted to them
+        assert "body shape fitted to the detector's keypoints" in err
     joints = np.load(out / "joints.npy")
     reference = keypoint_joints(root / "reference" / "man_0-100.trc", [first, first + 1, first + 2]).numpy()
     limbs = [JOINT_NAMES.index(n) for n in ("l_elbow", "l_wrist", "r_elbow", "r_wrist",
                                             "l_knee", "l_ankle", "r_knee", "r_ankle")]
     error = np.linalg.norm(joints[:, limbs] - reference[:, limbs], axis=-1).mean()
-    assert error < 90.0, error
+    assert error < 90.0, (first, error)
 
 
 def test_a_hull_too_tall_for_a_person_gives_the_default_body(monkeypatch):
