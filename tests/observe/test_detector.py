@@ -233,3 +233,23 @@ def test_the_first_person_is_the_nearest_one_the_detector_confirms():
     tracker.observe_config = dataclasses.replace(tracker.observe_config, detector=DetectorSettings(name="none"))
     _, location = first_person(tracker, observation, sequence, 0)
     assert location.found and float(location.centre[:2].norm()) < 100.0
+
+
+def test_an_empty_frame_costs_few_cuts():
+    """With nobody in any view, the first person's search cuts the hull's part, the whole views
+    and the floor's nearest ring only (not all 5 rings), and returns the hull part."""
+    from types import SimpleNamespace
+
+    from torchtrack.track.detect import CANDIDATES, RING_MM, first_person, floor_cuts
+
+    tracker, observation, _ = _two_people_scene()
+    tracker.detector.people = []
+    calls = []
+    detect = tracker.detector.detect
+    tracker.detector.detect = lambda *a, **k: calls.append(1) or detect(*a, **k)
+    _, location = first_person(tracker, observation, [SimpleNamespace(images=torch.rand(4, 3, 240, 320))], 0)
+    nearest_ring = len(floor_cuts(torch.zeros(3, dtype=torch.float64), RING_MM))
+    assert len(floor_cuts(torch.zeros(3, dtype=torch.float64))) > 3 * nearest_ring
+    # the hull's parts (up to CANDIDATES), the whole views, the nearest ring, the chosen hull part's cut
+    assert nearest_ring + 3 <= len(calls) <= CANDIDATES + 1 + nearest_ring + 1
+    assert location.found and float(location.centre[:2].norm()) < 100.0

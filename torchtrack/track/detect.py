@@ -155,14 +155,14 @@ def _cylinder(xy: torch.Tensor, low: float = 0.0, high: float = 2000.0) -> torch
     return torch.cat([flat, heights[None, :, None].expand(len(offsets), -1, 1)], -1).reshape(-1, 3)
 
 
-def floor_cuts(point: torch.Tensor) -> list[tuple[float, torch.Tensor]]:
+def floor_cuts(point: torch.Tensor, reach_mm: float = REACH_MM) -> list[tuple[float, torch.Tensor]]:
     """Upright cylinders (:func:`_cylinder`, up to 2 m above z = 0) to cut the views around,
     nearest ``point`` [3] (world mm, z up) first: ``(horizontal distance mm, [P, 3] points)``
-    each, on rings :data:`RING_MM` apart out to :data:`REACH_MM`."""
+    each, on rings :data:`RING_MM` apart out to ``reach_mm``."""
     import math
 
     cuts = []
-    for k in range(int(REACH_MM // RING_MM) + 1):
+    for k in range(int(reach_mm // RING_MM) + 1):
         count = max(1, round(2.0 * math.pi * k))            # about RING_MM apart on the ring
         for a in range(count):
             angle = 2.0 * math.pi * a / count
@@ -178,7 +178,8 @@ def first_person(tracker, observation, sequence, t: int, near: torch.Tensor | No
     hull's :data:`CANDIDATES` parts nearest the chosen point (``near`` [3] world mm; default the
     tracker's chosen point or the scene centre); then upright cylinders on the floor around that
     point (:func:`floor_cuts`, in a world with z up and the cameras above z = 0), nearest first,
-    as far out as one could hold someone nearer than those found; and where these show nobody,
+    as far out as one could hold someone nearer than those found (only the nearest ring where
+    the whole views show nobody: an empty frame costs a few cuts); and where these show nobody,
     the whole views (the person MediaPipe picks in each). A foreground estimated without plates
     can miss a still person's hull and join clutter into phantoms; the detector tells them apart.
     The same person found twice counts once. They are ranked by how far their joints' centre lies
@@ -220,14 +221,18 @@ def first_person(tracker, observation, sequence, t: int, near: torch.Tensor | No
         add(detect_person(tracker.detector, observation, images, cameras, location), location, True)
     empty = point.new_zeros(0, 3)
     above = float(cameras.centres[:, 2].mean()) > 0.0       # a floor at z = 0, z up: the cuts hold people
-    for distance, points in floor_cuts(point) if above else []:
+    whole, reach = None, REACH_MM
+    if len(people) <= wanted:          # the whole views: the person MediaPipe picks in each
+        whole = detect_person(tracker.detector, observation, images, cameras, None, None)
+        if int((whole.keypoints[..., 2] > 0).any(-1).sum()) < min(2, cameras.num_views):
+            reach = RING_MM            # nobody in two whole views: only the nearest ring (an empty frame)
+    for distance, points in floor_cuts(point, reach) if above else []:
         if len(people) > wanted and distance - CUT_RADIUS_MM > people[wanted][0]:
             break
         cut = PersonLocation(True, points.mean(0), 0.0, 2000.0, points.shape[0], cameras.num_views, points,
                              empty if hull is None else hull)
         add(detect_person(tracker.detector, observation, images, cameras, cut), cut, False)
-    if len(people) <= wanted:          # the whole views: the person MediaPipe picks in each
-        whole = detect_person(tracker.detector, observation, images, cameras, None, None)
+    if len(people) <= wanted and whole is not None:
         add(whole, PersonLocation(True, point, 0.0, 0.0, 0, cameras.num_views, None, empty), False)
     if len(people) <= wanted:          # the detector confirms nobody: the hull part, as without it
         location = tracker.locate(observation, near_person=near)
