@@ -155,7 +155,7 @@ def _stature_frames(sequence, seconds: float) -> list[int]:
 
 def detected_joints_over(tracker, sequence, seconds: float = 0.5) -> list:
     """The triangulated detections ([15, 3] mm each, :meth:`Initialiser.detected_joints`, NaN
-    where fewer than three views agree: two views cannot tell a wrong detection) of the frames of
+    where fewer than two views agree) of the frames of
     :func:`_stature_frames` over the first ``seconds`` where at least
     :data:`~torchtrack.track.detect.MIN_JOINTS` joints are found; the person is the one
     :func:`~torchtrack.track.detect.first_person` chooses on the first frame, then the one
@@ -168,7 +168,7 @@ def detected_joints_over(tracker, sequence, seconds: float = 0.5) -> list:
         observation, location = first_person(tracker, tracker.observation(sequence, t), sequence, t, centre)
         if not location.found:
             continue
-        joints = tracker.detected_joints(observation, location.points, min_views=3, complete=False)
+        joints = tracker.detected_joints(observation, location.points, complete=False)
         seen = None if joints is None else joints[torch.isfinite(joints).all(-1)]
         if seen is None or seen.shape[0] < MIN_JOINTS:
             continue
