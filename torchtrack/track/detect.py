@@ -92,29 +92,31 @@ def detect_person(detector, observation, images: torch.Tensor, cameras, location
     return dataclasses.replace(observation, **changes)
 
 
-def tracked_keypoints(tracker, observation, sequence, t: int, location=None, previous_pose=None):
-    """:func:`detect_person` for a :class:`~torchtrack.track.Tracker`'s frame ``t`` of ``sequence``:
-    its detector (``tracker.detector``, made from ``observe_config.detector`` when first needed),
-    cameras and model. The person is ``location``'s (the first frame) or the one around
-    ``previous_pose`` [31] (later frames; the hull located near them gives the other parts);
-    where fewer than ``config.lost_min_views`` views show anyone in those cuts, every view whole.
-    Unchanged where the settings run no detector (``"none"``, or ``"auto"`` outside a recording)
-    or there is no sequence to read images from."""
-    if not tracker.observe_config.detector.enabled or sequence is None:
-        return observation
+def _detector(tracker):
+    """``tracker.detector``, made from ``observe_config.detector`` when first needed."""
     if tracker.detector is None:
         from torchtrack.observe.detector import PoseDetector
         tracker.detector = PoseDetector(tracker.observe_config.detector)
-    joints = None
-    if previous_pose is not None:
-        joints = tracker.model(previous_pose[None].to(device=tracker.device, dtype=tracker.dtype)).joints[0]
-        location = tracker.locate(observation)
+    return tracker.detector
+
+
+def tracked_keypoints(tracker, observation, sequence, t: int, previous_pose: torch.Tensor):
+    """:func:`detect_person` for a :class:`~torchtrack.track.Tracker`'s later frame ``t`` of
+    ``sequence``: its detector, cameras and model, the person cut out around ``previous_pose``
+    [31] (the hull located near them gives the other parts); where fewer than
+    ``config.lost_min_views`` views show anyone in those cuts, every view whole. Unchanged where
+    the settings run no detector (``"none"``, or ``"auto"`` outside a recording) or there is no
+    sequence to read images from. The first frame's person is :func:`first_person`'s."""
+    if not tracker.observe_config.detector.enabled or sequence is None:
+        return observation
+    detector = _detector(tracker)
+    joints = tracker.model(previous_pose[None].to(device=tracker.device, dtype=tracker.dtype)).joints[0]
+    location = tracker.locate(observation)
     images = sequence[t].images
-    found = detect_person(tracker.detector, observation, images, tracker.cameras, location, joints)
+    found = detect_person(detector, observation, images, tracker.cameras, location, joints)
     seen = 0 if found.keypoints is None else int((found.keypoints[..., 2] > 0).any(-1).sum())
-    if (joints is not None or location is not None) and seen < tracker.config.lost_min_views:
-        # the cut around the last pose or the hull showed nobody: every view whole
-        found = detect_person(tracker.detector, observation, images, tracker.cameras, None, None)
+    if seen < tracker.config.lost_min_views:     # the cut around the last pose showed nobody: every view whole
+        found = detect_person(detector, observation, images, tracker.cameras, None, None)
     return found
 
 
@@ -193,9 +195,7 @@ def first_person(tracker, observation, sequence, t: int, near: torch.Tensor | No
 
     if not tracker.observe_config.detector.enabled or sequence is None:
         return observation, tracker.locate(observation, near_person=near)
-    if tracker.detector is None:
-        from torchtrack.observe.detector import PoseDetector
-        tracker.detector = PoseDetector(tracker.observe_config.detector)
+    _detector(tracker)
     images, cameras = sequence[t].images, tracker.cameras
     point = near if near is not None else tracker.config.person_near
     point = scene_centre(cameras) if point is None else torch.as_tensor(point).to(cameras.K)
@@ -243,17 +243,16 @@ def first_person(tracker, observation, sequence, t: int, near: torch.Tensor | No
         location = tracker.locate(seen, near_person=joints.mean(0))
         if not (location.found and bool((torch.cdist(joints, location.points).min(1).values < OTHERS_MM).all())):
             location = None
-    if not above:
-        return seen, location if location is not None else PersonLocation(
-            True, joints.mean(0), float(joints[:, 2].min()), float(joints[:, 2].max()), joints.shape[0],
-            cameras.num_views, joints, empty if hull is None else hull)
-    # cut out again around all of them: a hull part or a cut can hold only some (a still person's
-    # hull is broken up), and BlazePose then places the joints it does not see inside the cut
     z = joints[:, 2]
-    body = _cylinder(joints.mean(0)[:2], min(0.0, float(z.min()) - 150.0), float(z.max()) + 350.0)
+    body = _cylinder(joints.mean(0)[:2], min(0.0, float(z.min()) - 150.0), float(z.max()) + 350.0) if above \
+        else joints
     if location is None:
         location = PersonLocation(True, joints.mean(0), float(z.min()), float(z.max()), joints.shape[0],
                                   cameras.num_views, body, empty if hull is None else hull)
+    if not above:
+        return seen, location
+    # cut out again around all of them: a hull part or a cut can hold only some (a still person's
+    # hull is broken up), and BlazePose then places the joints it does not see inside the cut
     cut = dataclasses.replace(location, points=torch.cat([location.points, body.to(location.points)]))
     again = detect_person(tracker.detector, seen, images, cameras, cut)
     return (again if _confirmed(tracker, again, cut.points) is not None else seen), location

@@ -144,20 +144,19 @@ class Initialiser:
                       f"(world x, y); only poses facing within 120 degrees of it are kept")
         return self._auto(observation, location, bounds, generator, motion=motion)
 
-    def detected_joints(self, observation, near: torch.Tensor | None = None, min_views: int = 2,
+    def detected_joints(self, observation, near: torch.Tensor | None = None,
                         complete: bool = True) -> torch.Tensor | None:
         """[15, 3] world mm: the observation's 2D keypoints triangulated
         (:func:`~torchtrack.cameras.triangulate.triangulate`), the head top (which the detector
         lacks) placed above the thorax along the pelvis-thorax line at the model's neck-to-head
-        length. A joint counts where ``min_views`` views (at most all of them) agree on it; with
-        ``complete``, None unless every joint counts, else NaN where one does not. ``near``
+        length. A joint counts where two views agree on it; with ``complete``, None unless
+        every joint counts, else NaN where one does not. ``near``
         [M, 3]: where the person is (their hull's voxels): a joint is placed within 500 mm of it."""
         from torchtrack.cameras.triangulate import triangulate
 
         if getattr(observation, "keypoints", None) is None:
             return None
-        points, inliers = triangulate(self.cameras, observation.keypoints, near=near)
-        points[inliers.sum(0) < min(min_views, self.cameras.num_views)] = float("nan")
+        points, _ = triangulate(self.cameras, observation.keypoints, near=near)
         head = JOINT_NAMES.index("head_top")
         rest = [j for j in range(len(JOINT_NAMES)) if j != head]
         if complete and not bool(torch.isfinite(points[rest]).all()):

@@ -398,10 +398,9 @@ class Tracker(Initialiser):
                              min_views=self.config.lost_min_views, misses=self.config.locate_misses,
                              near=near, half_extent_mm=extent, rank=chosen if rank is None else rank)
 
-    def with_keypoints(self, observation, sequence, t: int, location: PersonLocation | None = None,
-                       previous_pose: torch.Tensor | None = None):
+    def with_keypoints(self, observation, sequence, t: int, previous_pose: torch.Tensor):
         """``observation`` with the person's 2D keypoints (:func:`~torchtrack.track.detect.tracked_keypoints`)."""
-        return tracked_keypoints(self, observation, sequence, t, location, previous_pose)
+        return tracked_keypoints(self, observation, sequence, t, previous_pose)
 
     def tracking_bounds(self, previous_pose: torch.Tensor) -> Bounds:
         """A later frame's limits: ``previous_pose +- track_window`` within the anatomical limits."""
