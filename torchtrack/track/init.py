@@ -27,7 +27,81 @@ from .costs import pose_spread_of as _spread
 from .locate import PersonLocation
 from .optimisers import body_hpso
 
-__all__ = ["InitSearches", "Initialiser"]
+__all__ = ["BONE_RATIO", "InitSearches", "Initialiser", "WIDTH_RATIO", "hanging_limbs", "plausible_limbs"]
+
+#: A detected limb bone (upper arm, forearm, thigh, shin) shorter or longer than these
+#: multiples of the body's is a wrong detection: wide enough for a subject 1.2-2.3 m tall
+#: measured against the default adult's bones, with the detections' noise.
+BONE_RATIO = (0.5, 1.6)
+
+#: The same for the shoulders' and the hips' widths, wider: a detector's hip and shoulder
+#: keypoints sit apart from the body model's joints (the pelvis and thorax are their midpoints).
+WIDTH_RATIO = (0.5, 2.0)
+
+_J = {n: i for i, n in enumerate(JOINT_NAMES)}
+#: The limbs' bones, each chain from the shoulder or hip outwards: (parent, child) joint indices.
+_LIMB_BONES: tuple[tuple[int, int], ...] = tuple(
+    (_J[a], _J[b]) for side in ("l", "r") for a, b in (
+        (f"{side}_shoulder", f"{side}_elbow"), (f"{side}_elbow", f"{side}_wrist"),
+        (f"{side}_hip", f"{side}_knee"), (f"{side}_knee", f"{side}_ankle")))
+#: The joints below each shoulder and hip.
+_BELOW = {_J[f"{s}_{root}"]: (_J[f"{s}_{a}"], _J[f"{s}_{b}"]) for s in ("l", "r")
+          for root, a, b in (("shoulder", "elbow", "wrist"), ("hip", "knee", "ankle"))}
+
+
+def plausible_limbs(joints: torch.Tensor, body: torch.Tensor) -> torch.Tensor:
+    """``joints`` [15, 3] (mm, NaN where unseen) with NaN, too, where they are not of a body's
+    proportions: both shoulders (hips) and their limbs where the shoulders' (hips') width is not
+    within :data:`WIDTH_RATIO` of ``body``'s [15, 3] (any pose of the body: its joints'
+    distances), and each elbow, wrist, knee or ankle whose bone from the joint above it is not
+    within :data:`BONE_RATIO` of the body's, with the joint below it. Two views can agree on a
+    wrong place (another person's arm, a left/right swap)."""
+    out = joints.clone()
+    nan = float("nan")
+    for left, right in (("l_shoulder", "r_shoulder"), ("l_hip", "r_hip")):
+        width = (out[_J[left]] - out[_J[right]]).norm()
+        expected = (body[_J[left]] - body[_J[right]]).norm()
+        if bool(torch.isfinite(width)) and not bool(WIDTH_RATIO[0] * expected <= width <= WIDTH_RATIO[1] * expected):
+            for root in (_J[left], _J[right]):
+                out[[root, *_BELOW[root]]] = nan
+    for parent, child in _LIMB_BONES:           # parents come first, so a dropped joint drops its chain
+        length = (out[child] - out[parent]).norm()
+        expected = (body[child] - body[parent]).norm()
+        if not bool(BONE_RATIO[0] * expected <= length <= BONE_RATIO[1] * expected):   # NaN fails too
+            out[child] = nan
+    return out
+
+
+def hanging_limbs(joints: torch.Tensor, body: torch.Tensor) -> torch.Tensor | None:
+    """``joints`` [15, 3] (mm) with each missing (NaN) limb joint filled in, for a search to
+    start from: a shoulder or hip mirrored from the other one across the body's midplane (through
+    the pelvis and thorax, square to the other pair's line), an elbow, wrist, knee or ankle hung
+    straight down (along the thorax-to-pelvis line) from the joint above it at ``body``'s [15, 3]
+    bone length. None where the pelvis, the thorax, both shoulders or both hips are missing."""
+    out = joints.clone()
+    seen = torch.isfinite(out).all(-1)
+    idx = _J
+    if not (seen[idx["pelvis"]] and seen[idx["thorax"]]):
+        return None
+    down = out[idx["pelvis"]] - out[idx["thorax"]]
+    down = down / down.norm().clamp(min=1e-9)
+    for pair, other in ((("l_shoulder", "r_shoulder"), ("l_hip", "r_hip")), (("l_hip", "r_hip"), ("l_shoulder", "r_shoulder"))):
+        a, b = idx[pair[0]], idx[pair[1]]
+        if not (seen[a] or seen[b]):
+            return None
+        if seen[a] and seen[b]:
+            continue
+        ref = out[idx[other[0]]] - out[idx[other[1]]]          # the other pair's left-to-right line
+        if not bool(torch.isfinite(ref).all()):
+            return None
+        normal = ref - (ref @ down) * down
+        normal = normal / normal.norm().clamp(min=1e-9)
+        have, lack = (a, b) if seen[a] else (b, a)
+        out[lack] = out[have] - 2.0 * ((out[have] - out[idx["pelvis"]]) @ normal) * normal
+    for parent, child in _LIMB_BONES:
+        if not bool(torch.isfinite(out[child]).all()):
+            out[child] = out[parent] + down * (body[child] - body[parent]).norm()
+    return out
 
 
 @dataclass(frozen=True)
@@ -129,7 +203,8 @@ class Initialiser:
             found = self.from_detections(observation, generator, near=location.points)
             if found is not None:
                 return found
-            self._say("init: the detections do not triangulate to every joint; searching from the silhouettes")
+            self._say("init: the detections do not give the pelvis, the thorax, a shoulder and a hip; "
+                      "searching from the silhouettes")
         start = self.start_pose(location)
         bounds = self._window_bounds(start[3:6])
         if mode == "canonical":
@@ -149,19 +224,21 @@ class Initialiser:
         """[15, 3] world mm: the observation's 2D keypoints triangulated
         (:func:`~torchtrack.cameras.triangulate.triangulate`), the head top (which the detector
         lacks) placed above the thorax along the pelvis-thorax line at the model's neck-to-head
-        length. A joint counts where two views agree on it; with ``complete``, None unless
-        every joint counts, else NaN where one does not. ``near``
-        [M, 3]: where the person is (their hull's voxels): a joint is placed within 500 mm of it."""
+        length. A joint counts where two views agree on it and its limb's bones are of a length
+        a body could have (:func:`plausible_limbs`); with ``complete``, None unless every joint
+        counts, else NaN where one does not. ``near`` [M, 3]: where the person is (their hull's
+        voxels): a joint is placed within 500 mm of it."""
         from torchtrack.cameras.triangulate import triangulate
 
         if getattr(observation, "keypoints", None) is None:
             return None
         points, _ = triangulate(self.cameras, observation.keypoints, near=near)
+        zero = self.model(torch.zeros(1, 31, dtype=self.dtype, device=self.device)).joints[0]
+        points = plausible_limbs(points, zero.to(points))
         head = JOINT_NAMES.index("head_top")
         rest = [j for j in range(len(JOINT_NAMES)) if j != head]
         if complete and not bool(torch.isfinite(points[rest]).all()):
             return None
-        zero = self.model(torch.zeros(1, 31, dtype=self.dtype, device=self.device)).joints[0]
         pelvis, thorax = JOINT_NAMES.index("pelvis"), JOINT_NAMES.index("thorax")
         up = points[thorax] - points[pelvis]
         points[head] = points[thorax] + up / up.norm().clamp(min=1e-9) * (zero[head] - zero[thorax]).norm()
@@ -169,19 +246,26 @@ class Initialiser:
 
     def from_detections(self, observation, generator, near: torch.Tensor | None = None):
         """The first frame's pose from the detector's keypoints: the pose fitted to their
-        triangulation (:meth:`detected_joints`, :func:`~torchtrack.track.start.pose_from_keypoints`),
-        then one search of a later frame around it and a polish, on the whole likelihood
-        (keypoint term included). ``(pose [31], evaluations)``, or None where the detections
-        do not give every joint."""
-        from .refine import polish
+        triangulation (:meth:`detected_joints`, :func:`~torchtrack.track.start.pose_from_keypoints`;
+        a limb joint it lacks hangs from the one above it, :func:`hanging_limbs`), then one search
+        of a later frame around it, a polish and the limb restarts
+        (:func:`~torchtrack.track.refine.restart_limbs`), on the whole likelihood (keypoint term
+        included). ``(pose [31], evaluations)``, or None where the detections lack the pelvis,
+        the thorax, both shoulders or both hips."""
+        from .refine import polish, restart_limbs
         from .start import pose_from_keypoints
 
-        joints = self.detected_joints(observation, near)
-        if joints is None:
+        joints = self.detected_joints(observation, near, complete=False)
+        zero = self.model(torch.zeros(1, 31, dtype=self.dtype, device=self.device)).joints[0]
+        filled = None if joints is None else hanging_limbs(joints, zero.to(joints))
+        if filled is None:
             return None
+        missing = [JOINT_NAMES[j] for j in range(len(JOINT_NAMES)) if not bool(torch.isfinite(joints[j]).all())]
+        joints = filled
         start = pose_from_keypoints(self.model.shape, joints.to(torch.float64).cpu()).to(device=self.device, dtype=self.dtype)
         start = self.bounds.clamp(start)
-        self._say("init: the pose fitted to the detector's keypoints, triangulated; refining it")
+        lacking = f" (no agreeing detections of {', '.join(missing)}: hanging)" if missing else ""
+        self._say(f"init: the pose fitted to the detector's keypoints, triangulated{lacking}; refining it")
         cost = CountingCost(self.cost(observation))
         bounds = self.tracking_bounds(start)
         spread = _spread(self.config.spread_angle_rad, self.config.spread_mm, start)
@@ -190,6 +274,7 @@ class Initialiser:
         if int(self.config.descent_steps) > 0:
             smooth = CountingCost(self.cost(observation, lookup="bilinear"))
             pose = polish(self.config, cost, smooth, pose, bounds)
+            pose = restart_limbs(self, observation, cost, smooth, pose)
         return pose, cost.evaluations + (smooth.evaluations if smooth is not None else 0)
 
     def search_afresh(self, observation, generator):
