@@ -110,10 +110,10 @@ def test_restart_limbs_brings_back_a_leg_the_search_lost(model, prior):
     target = _joints(model, truth)
     lost = truth.clone()
     lost[11], lost[13] = 0.2, -2.6
-    config = TrackerConfig(arm_restarts=(), motion_prior=prior, descent_steps=50)
+    config = TrackerConfig(arm_restarts=(), motion_prior=prior, descent_steps=50, limb_restart_mm=200.0)
     lo, hi = default_limits(torch.float64)
     tracker = SimpleNamespace(config=config, model=model, bounds=Bounds(lo, hi),
-                              detected_joints=lambda observation, complete: target.clone())
+                              detected_joints=lambda observation, **how: target.clone())
     cost = _JointCost(model, target)
     wrap = (lambda c: CountingCost(MotionPrior(c, lost, torch.full((31,), 0.1, dtype=torch.float64), prior))
             if prior else CountingCost(c))

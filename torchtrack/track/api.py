@@ -168,7 +168,9 @@ def detected_joints_over(tracker, sequence, seconds: float = 0.5) -> list:
         observation, location = first_person(tracker, tracker.observation(sequence, t), sequence, t, centre)
         if not location.found:
             continue
-        joints = tracker.detected_joints(observation, location.points, complete=False)
+        # each length is a median over the frames, which outvotes a wrong one; the proportions
+        # check would also leave frames under MIN_JOINTS (docs/results.md: starting at another frame)
+        joints = tracker.detected_joints(observation, location.points, complete=False, proportions=False)
         seen = None if joints is None else joints[torch.isfinite(joints).all(-1)]
         if seen is None or seen.shape[0] < MIN_JOINTS:
             continue

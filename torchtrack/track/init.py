@@ -220,21 +220,24 @@ class Initialiser:
         return self._auto(observation, location, bounds, generator, motion=motion)
 
     def detected_joints(self, observation, near: torch.Tensor | None = None,
-                        complete: bool = True) -> torch.Tensor | None:
+                        complete: bool = True, min_views: int = 2, proportions: bool = True) -> torch.Tensor | None:
         """[15, 3] world mm: the observation's 2D keypoints triangulated
         (:func:`~torchtrack.cameras.triangulate.triangulate`), the head top (which the detector
         lacks) placed above the thorax along the pelvis-thorax line at the model's neck-to-head
-        length. A joint counts where two views agree on it and its limb's bones are of a length
-        a body could have (:func:`plausible_limbs`); with ``complete``, None unless every joint
-        counts, else NaN where one does not. ``near`` [M, 3]: where the person is (their hull's
+        length. A joint counts where ``min_views`` views (at most all of them) agree on it and,
+        with ``proportions``, its limb's bones are of a length a body could have
+        (:func:`plausible_limbs`); with ``complete``, None unless every joint counts, else NaN
+        where one does not. ``near`` [M, 3]: where the person is (their hull's
         voxels): a joint is placed within 500 mm of it."""
         from torchtrack.cameras.triangulate import triangulate
 
         if getattr(observation, "keypoints", None) is None:
             return None
-        points, _ = triangulate(self.cameras, observation.keypoints, near=near)
+        points, inliers = triangulate(self.cameras, observation.keypoints, near=near)
+        points[inliers.sum(0) < min(int(min_views), self.cameras.num_views)] = float("nan")
         zero = self.model(torch.zeros(1, 31, dtype=self.dtype, device=self.device)).joints[0]
-        points = plausible_limbs(points, zero.to(points))
+        if proportions:
+            points = plausible_limbs(points, zero.to(points))
         head = JOINT_NAMES.index("head_top")
         rest = [j for j in range(len(JOINT_NAMES)) if j != head]
         if complete and not bool(torch.isfinite(points[rest]).all()):
@@ -248,11 +251,11 @@ class Initialiser:
         """The first frame's pose from the detector's keypoints: the pose fitted to their
         triangulation (:meth:`detected_joints`, :func:`~torchtrack.track.start.pose_from_keypoints`;
         a limb joint it lacks hangs from the one above it, :func:`hanging_limbs`), then one search
-        of a later frame around it, a polish and the limb restarts
-        (:func:`~torchtrack.track.refine.restart_limbs`), on the whole likelihood (keypoint term
-        included). ``(pose [31], evaluations)``, or None where the detections lack the pelvis,
+        of a later frame around it, a polish, the one-arm restarts where a joint was missing and
+        the limb restarts (:mod:`torchtrack.track.refine`), on the whole likelihood (keypoint
+        term included). ``(pose [31], evaluations)``, or None where the detections lack the pelvis,
         the thorax, both shoulders or both hips."""
-        from .refine import polish, restart_limbs
+        from .refine import polish, restart_arms, restart_limbs
         from .start import pose_from_keypoints
 
         joints = self.detected_joints(observation, near, complete=False)
@@ -274,6 +277,8 @@ class Initialiser:
         if int(self.config.descent_steps) > 0:
             smooth = CountingCost(self.cost(observation, lookup="bilinear"))
             pose = polish(self.config, cost, smooth, pose, bounds)
+            if missing and self.config.arm_restarts:     # an arm hung in for a missing joint: the presets too
+                pose = restart_arms(self.config, cost, smooth, pose, self.bounds)
             pose = restart_limbs(self, observation, cost, smooth, pose)
         return pose, cost.evaluations + (smooth.evaluations if smooth is not None else 0)
 

@@ -3,12 +3,12 @@
 The swarms and filters search over one DOF group at a time and stop short of the bottom of a
 basin; a limb can slide into another basin over a few frames, or start in one from a poor first
 frame. :func:`polish` descends the estimate on the smooth likelihood
-(:class:`~torchtrack.optim.Descent`); :func:`restart_limbs` also tries each arm from every arm
-preset, and each limb whose detected joints lie far from the estimate's re-placed on them.
-Either keeps a result only where the exact cost is lower. The settings are
+(:class:`~torchtrack.optim.Descent`); :func:`restart_arms` also tries each arm from every arm
+preset, and :func:`restart_limbs` each limb whose detected joints lie far from the estimate's
+re-placed on them. Each keeps a result only where the exact cost is lower. The settings are
 :class:`~torchtrack.track.TrackerConfig`'s ``descent_steps``, ``descent_lr``,
 ``descent_patience``, ``arm_restarts``, ``arm_restart_steps`` and ``limb_restart_mm``; the
-tracker calls both from :meth:`~torchtrack.track.Tracker.track_frame`.
+tracker calls them from :meth:`~torchtrack.track.Tracker.track_frame`.
 """
 from __future__ import annotations
 
@@ -20,7 +20,11 @@ from torchtrack.optim import Bounds, Descent
 
 from .costs import CountingCost, MotionPrior
 
-__all__ = ["LIMBS", "detected_limb_starts", "polish", "restart_arms", "restart_limbs"]
+__all__ = ["DETECTED_VIEWS", "LIMBS", "detected_limb_starts", "polish", "restart_arms", "restart_limbs"]
+
+#: How many views must agree on a detected joint before :func:`restart_limbs` moves a limb to it:
+#: two views can agree on a wrong place (another person, a left/right swap); three rarely do.
+DETECTED_VIEWS = 3
 
 #: Each limb's DOFs and the joints (:data:`~torchtrack.body.JOINT_NAMES` indices) they place.
 LIMBS: tuple[tuple[tuple[int, ...], tuple[int, ...]], ...] = tuple(
@@ -106,7 +110,8 @@ def restart_arms(config, cost, smooth, pose: torch.Tensor, bounds: Bounds) -> to
     the rest of ``pose`` kept); all hypotheses descend ``config.arm_restart_steps`` steps at once
     within ``bounds`` (the anatomical limits: the arm may be far from where the search left it),
     and the cheapest by the exact cost is polished (:func:`polish`)."""
-    return _best_of(config, cost, smooth, pose, _arm_starts(config, pose), bounds)
+    starts = _arm_starts(config, pose)
+    return _best_of(config, cost, smooth, pose, starts, bounds) if starts else pose
 
 
 def _likelihood_of(cost):
@@ -118,24 +123,23 @@ def _likelihood_of(cost):
 
 
 def restart_limbs(tracker, observation, cost, smooth, pose: torch.Tensor) -> torch.Tensor:
-    """[31] a later frame's ``pose`` after :func:`restart_arms`'s hypotheses and, where the
-    frame's detections (``observation.keypoints``, triangulated) place a limb's joint more than
-    ``config.limb_restart_mm`` from ``pose``'s, that limb re-placed on them
-    (:func:`detected_limb_starts`), all descended and judged together within the anatomical
-    limits; unchanged unless the exact likelihood falls.
+    """[31] a later frame's ``pose`` with each limb whose detected joint lies more than
+    ``config.limb_restart_mm`` from ``pose``'s tried re-placed on its detections
+    (:func:`detected_limb_starts`), all descended together within the anatomical limits;
+    unchanged unless the exact likelihood falls. The detections are ``observation.keypoints``
+    triangulated where :data:`DETECTED_VIEWS` views agree (fewer where there are fewer views).
 
     A limb the search lost (a wrong start, a leg folded up behind the thigh) is out of reach of
     a local search, and the robust keypoint term gives no gradient that far from its detection.
-    The hypotheses are judged by the likelihood alone: a motion prior (``config.motion_prior``)
+    These hypotheses are judged by the likelihood alone: a motion prior (``config.motion_prior``)
     on ``cost`` and ``smooth`` would charge a limb re-placed by a metre for the distance, and
     keep it lost. Their evaluations are added to ``cost``'s and ``smooth``'s counts
     (:class:`~torchtrack.track.costs.CountingCost`)."""
     config = tracker.config
-    starts = _arm_starts(config, pose)
-    if float(config.limb_restart_mm) > 0 and getattr(observation, "keypoints", None) is not None:
-        detected = tracker.detected_joints(observation, complete=False)
-        if detected is not None:
-            starts += detected_limb_starts(tracker.model, pose, detected, float(config.limb_restart_mm))
+    if not float(config.limb_restart_mm) > 0 or getattr(observation, "keypoints", None) is None:
+        return pose
+    detected = tracker.detected_joints(observation, complete=False, min_views=DETECTED_VIEWS)
+    starts = [] if detected is None else detected_limb_starts(tracker.model, pose, detected, float(config.limb_restart_mm))
     if not starts:
         return pose
     exact, gentle = CountingCost(_likelihood_of(cost)), CountingCost(_likelihood_of(smooth))
@@ -144,4 +148,3 @@ def restart_limbs(tracker, observation, cost, smooth, pose: torch.Tensor) -> tor
         if isinstance(outer, CountingCost):
             outer.evaluations += inner.evaluations
     return pose
-

@@ -30,7 +30,7 @@ from .init import Initialiser, InitSearches
 from .observer import Observer, usable_views
 from .locate import PersonLocation, locate_person
 from .recovery import Recovery, RecoverySettings, frame_seconds
-from .refine import polish, restart_limbs
+from .refine import polish, restart_arms, restart_limbs
 from .results import FrameResult
 
 INIT_MODES = ("auto", "canonical", "given")
@@ -152,9 +152,9 @@ class TrackerConfig:
             is not brought back by a local search. Empty: none; with ``descent_steps`` 0 neither
             the polish nor these run.
         arm_restart_steps: the gradient steps of each arm hypothesis before the cheapest is chosen.
-        limb_restart_mm: with the detector's keypoints, a limb whose triangulated joint lies
-            farther than this from the estimate's is also tried re-placed on its detections,
-            among the arm hypotheses (:func:`~torchtrack.track.refine.restart_limbs`; 0: never).
+        limb_restart_mm: with the detector's keypoints, after the failed-search check, a limb
+            whose triangulated joint lies farther than this from the estimate's is tried re-placed
+            on its detections (:func:`~torchtrack.track.refine.restart_limbs`; 0: never).
         recovery: failed-search detection and re-search (:mod:`torchtrack.track.recovery`).
         backtrack: where a restart or re-search moved a joint far, the frames before tracked
             again backwards from it (:mod:`torchtrack.track.backtrack`).
@@ -199,7 +199,7 @@ class TrackerConfig:
     descent_patience: int = 25
     arm_restarts: tuple[str, ...] = ("down", "bent", "guard", "side", "up")
     arm_restart_steps: int = 30
-    limb_restart_mm: float = 200.0
+    limb_restart_mm: float = 0.0
     recovery: RecoverySettings = RecoverySettings()
     backtrack: BacktrackSettings = BacktrackSettings()
     pose_limits: str = "anatomical"
@@ -469,6 +469,8 @@ class Tracker(Initialiser):
                 smooth = CountingCost(smooth)
                 pose = polish(self.config, cost, smooth, pose, bounds)
             searched = pose
+            if smooth is not None and self.config.arm_restarts and not backward:
+                pose = restart_arms(self.config, cost, smooth, pose, self.bounds)
             if self.recovery is not None and not backward:   # a failed search is searched again (recovery.py)
                 before, starts = pose, self.recovery.restarted
                 pose, state, researches, suspect = self.recovery.search(
@@ -477,7 +479,7 @@ class Tracker(Initialiser):
                 fresh = self.recovery.restarted > starts        # a lost track searched afresh
                 if smooth is not None and pose is not before:
                     pose = polish(self.config, cost, smooth, pose, self.bounds)
-            if smooth is not None and not backward:   # then the arm presets, limbs on their detections (refine.py)
+            if smooth is not None and not backward:   # limbs on their detections (refine.py)
                 pose = restart_limbs(self, observation, cost, smooth, pose)
             if pose is not searched:
                 moved = joint_gap_mm(*self.model(torch.stack([pose, searched])).joints)
