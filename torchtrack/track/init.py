@@ -80,7 +80,7 @@ def hanging_limbs(joints: torch.Tensor, body: torch.Tensor) -> torch.Tensor | No
     bone length. None where the pelvis, the thorax, both shoulders or both hips are missing."""
     out = joints.clone()
     seen = torch.isfinite(out).all(-1)
-    idx = _J
+    idx = _J                     # joint indices by name
     if not (seen[idx["pelvis"]] and seen[idx["thorax"]]):
         return None
     down = out[idx["pelvis"]] - out[idx["thorax"]]
