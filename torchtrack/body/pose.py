@@ -70,9 +70,6 @@ ARM_DOFS: tuple[int, ...] = tuple(range(14, 26))
 #: One arm's DOFs each: its clavicle, shoulder and elbow.
 LEFT_ARM_DOFS: tuple[int, ...] = tuple(range(14, 20))
 RIGHT_ARM_DOFS: tuple[int, ...] = tuple(range(20, 26))
-#: One leg's DOFs each: its hip and knee.
-LEFT_LEG_DOFS: tuple[int, ...] = tuple(range(6, 10))
-RIGHT_LEG_DOFS: tuple[int, ...] = tuple(range(10, 14))
 #: The clavicles' DOFs (left rx, ry, right rx, ry): weakly seen; at rest in :func:`canonical_pose`.
 CLAVICLE_DOFS: tuple[int, ...] = (14, 15, 20, 21)
 

@@ -80,24 +80,23 @@ def hanging_limbs(joints: torch.Tensor, body: torch.Tensor) -> torch.Tensor | No
     bone length. None where the pelvis, the thorax, both shoulders or both hips are missing."""
     out = joints.clone()
     seen = torch.isfinite(out).all(-1)
-    idx = _J                     # joint indices by name
-    if not (seen[idx["pelvis"]] and seen[idx["thorax"]]):
+    if not (seen[_J["pelvis"]] and seen[_J["thorax"]]):
         return None
-    down = out[idx["pelvis"]] - out[idx["thorax"]]
+    down = out[_J["pelvis"]] - out[_J["thorax"]]
     down = down / down.norm().clamp(min=1e-9)
     for pair, other in ((("l_shoulder", "r_shoulder"), ("l_hip", "r_hip")), (("l_hip", "r_hip"), ("l_shoulder", "r_shoulder"))):
-        a, b = idx[pair[0]], idx[pair[1]]
+        a, b = _J[pair[0]], _J[pair[1]]
         if not (seen[a] or seen[b]):
             return None
         if seen[a] and seen[b]:
             continue
-        ref = out[idx[other[0]]] - out[idx[other[1]]]          # the other pair's left-to-right line
+        ref = out[_J[other[0]]] - out[_J[other[1]]]          # the other pair's left-to-right line
         if not bool(torch.isfinite(ref).all()):
             return None
         normal = ref - (ref @ down) * down
         normal = normal / normal.norm().clamp(min=1e-9)
         have, lack = (a, b) if seen[a] else (b, a)
-        out[lack] = out[have] - 2.0 * ((out[have] - out[idx["pelvis"]]) @ normal) * normal
+        out[lack] = out[have] - 2.0 * ((out[have] - out[_J["pelvis"]]) @ normal) * normal
     for parent, child in _LIMB_BONES:
         if not bool(torch.isfinite(out[child]).all()):
             out[child] = out[parent] + down * (body[child] - body[parent]).norm()
@@ -219,13 +218,17 @@ class Initialiser:
                       f"(world x, y); only poses facing within 120 degrees of it are kept")
         return self._auto(observation, location, bounds, generator, motion=motion)
 
+    def _rest_joints(self) -> torch.Tensor:
+        """[15, 3] the model's joints in the zero pose (its bone lengths)."""
+        return self.model(torch.zeros(1, 31, dtype=self.dtype, device=self.device)).joints[0]
+
     def detected_joints(self, observation, near: torch.Tensor | None = None,
-                        complete: bool = True, min_views: int = 2, proportions: bool = True) -> torch.Tensor | None:
+                        complete: bool = True, proportions: bool = True) -> torch.Tensor | None:
         """[15, 3] world mm: the observation's 2D keypoints triangulated
         (:func:`~torchtrack.cameras.triangulate.triangulate`), the head top (which the detector
         lacks) placed above the thorax along the pelvis-thorax line at the model's neck-to-head
-        length. A joint counts where ``min_views`` views (at most all of them) agree on it and,
-        with ``proportions``, its limb's bones are of a length a body could have
+        length. A joint counts where two views agree on it and, with ``proportions``, its limb's
+        bones are of a length a body could have
         (:func:`plausible_limbs`); with ``complete``, None unless every joint counts, else NaN
         where one does not. ``near`` [M, 3]: where the person is (their hull's
         voxels): a joint is placed within 500 mm of it."""
@@ -233,9 +236,8 @@ class Initialiser:
 
         if getattr(observation, "keypoints", None) is None:
             return None
-        points, inliers = triangulate(self.cameras, observation.keypoints, near=near)
-        points[inliers.sum(0) < min(int(min_views), self.cameras.num_views)] = float("nan")
-        zero = self.model(torch.zeros(1, 31, dtype=self.dtype, device=self.device)).joints[0]
+        points, _ = triangulate(self.cameras, observation.keypoints, near=near)
+        zero = self._rest_joints()
         if proportions:
             points = plausible_limbs(points, zero.to(points))
         head = JOINT_NAMES.index("head_top")
@@ -251,16 +253,15 @@ class Initialiser:
         """The first frame's pose from the detector's keypoints: the pose fitted to their
         triangulation (:meth:`detected_joints`, :func:`~torchtrack.track.start.pose_from_keypoints`;
         a limb joint it lacks hangs from the one above it, :func:`hanging_limbs`), then one search
-        of a later frame around it, a polish, the one-arm restarts where a joint was missing and
-        the limb restarts (:mod:`torchtrack.track.refine`), on the whole likelihood (keypoint
-        term included). ``(pose [31], evaluations)``, or None where the detections lack the pelvis,
+        of a later frame around it, a polish and, where a joint was missing, the one-arm restarts
+        (:func:`~torchtrack.track.refine.restart_arms`), on the whole likelihood (keypoint term
+        included). ``(pose [31], evaluations)``, or None where the detections lack the pelvis,
         the thorax, both shoulders or both hips."""
-        from .refine import polish, restart_arms, restart_limbs
+        from .refine import polish, restart_arms
         from .start import pose_from_keypoints
 
         joints = self.detected_joints(observation, near, complete=False)
-        zero = self.model(torch.zeros(1, 31, dtype=self.dtype, device=self.device)).joints[0]
-        filled = None if joints is None else hanging_limbs(joints, zero.to(joints))
+        filled = None if joints is None else hanging_limbs(joints, self._rest_joints().to(joints))
         if filled is None:
             return None
         missing = [JOINT_NAMES[j] for j in range(len(JOINT_NAMES)) if not bool(torch.isfinite(joints[j]).all())]
@@ -279,7 +280,6 @@ class Initialiser:
             pose = polish(self.config, cost, smooth, pose, bounds)
             if missing and self.config.arm_restarts:     # an arm hung in for a missing joint: the presets too
                 pose = restart_arms(self.config, cost, smooth, pose, self.bounds)
-            pose = restart_limbs(self, observation, cost, smooth, pose)
         return pose, cost.evaluations + (smooth.evaluations if smooth is not None else 0)
 
     def search_afresh(self, observation, generator):

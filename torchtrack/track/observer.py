@@ -3,8 +3,7 @@
 It owns what turns a frame into the likelihood's :class:`~torchtrack.observe.Observation`: the
 background model (learnt from a sequence's empty-scene plates, or estimated from its own frames
 where it has none; fitted lazily, only when some frame has to be computed) and the optional
-observation store (observations read from disk when there, written when computed); and
-:func:`usable_views`, the views whose observation the tracker can use.
+observation store (observations read from disk when there, written when computed).
 """
 from __future__ import annotations
 
@@ -12,11 +11,9 @@ import sys
 import time
 from dataclasses import replace
 
-import torch
-
 from torchtrack.observe import ObserveSettings
 
-__all__ = ["Observer", "usable_views"]
+__all__ = ["Observer"]
 
 
 class Observer:
@@ -117,13 +114,3 @@ class Observer:
             found = compute(sequence[t])
             store.save(number, found, seconds=time.perf_counter() - t0)
         return found
-
-
-def usable_views(observation, config) -> torch.Tensor:
-    """[V] bool: the views of ``observation`` with usable foreground: at least
-    ``config.lost_min_pixels`` foreground pixels and at most ``config.lost_max_foreground`` of
-    the image, and some edge (``config``: a :class:`~torchtrack.track.TrackerConfig`)."""
-    fg = (observation.foreground > 0.5).flatten(1).sum(1)
-    area = observation.foreground[0].numel()
-    edges = observation.edges.flatten(1).amax(1) > 0
-    return (fg >= config.lost_min_pixels) & (fg <= config.lost_max_foreground * area) & edges

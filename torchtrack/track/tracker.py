@@ -27,10 +27,10 @@ from .backtrack import BacktrackSettings, backtrack, joint_gap_mm
 from .costs import CountingCost, MotionPrior, pose_spread_of as _spread
 from .detect import first_person, tracked_keypoints
 from .init import Initialiser, InitSearches
-from .observer import Observer, usable_views
+from .observer import Observer
 from .locate import PersonLocation, locate_person
 from .recovery import Recovery, RecoverySettings, frame_seconds
-from .refine import polish, restart_arms, restart_limbs
+from .refine import polish, restart_arms
 from .results import FrameResult
 
 INIT_MODES = ("auto", "canonical", "given")
@@ -152,9 +152,6 @@ class TrackerConfig:
             is not brought back by a local search. Empty: none; with ``descent_steps`` 0 neither
             the polish nor these run.
         arm_restart_steps: the gradient steps of each arm hypothesis before the cheapest is chosen.
-        limb_restart_mm: with the detector's keypoints, after the failed-search check, a limb
-            whose triangulated joint lies farther than this from the estimate's is tried re-placed
-            on its detections (:func:`~torchtrack.track.refine.restart_limbs`; 0: never).
         recovery: failed-search detection and re-search (:mod:`torchtrack.track.recovery`).
         backtrack: where a restart or re-search moved a joint far, the frames before tracked
             again backwards from it (:mod:`torchtrack.track.backtrack`).
@@ -199,7 +196,6 @@ class TrackerConfig:
     descent_patience: int = 25
     arm_restarts: tuple[str, ...] = ("down", "bent", "guard", "side", "up")
     arm_restart_steps: int = 30
-    limb_restart_mm: float = 0.0
     recovery: RecoverySettings = RecoverySettings()
     backtrack: BacktrackSettings = BacktrackSettings()
     pose_limits: str = "anatomical"
@@ -228,14 +224,22 @@ class TrackerConfig:
             raise ValueError(f"auto_restarts: expected >= 1, got {self.auto_restarts}")
         if int(self.auto_sweep_iterations) < 1:
             raise ValueError(f"auto_sweep_iterations: expected >= 1, got {self.auto_sweep_iterations}")
-        if int(self.arm_restart_steps) < 1 or not self.limb_restart_mm >= 0:   # NaN fails too
-            raise ValueError(f"arm_restart_steps, limb_restart_mm: expected >= 1 and >= 0, got "
-                             f"{self.arm_restart_steps}, {self.limb_restart_mm}")
+        if int(self.arm_restart_steps) < 1:
+            raise ValueError(f"arm_restart_steps: expected >= 1, got {self.arm_restart_steps}")
         for name, chosen, known in (("auto_arms", self.auto_arms, ARM_PRESETS), ("auto_legs", self.auto_legs, LEG_PRESETS),
                                     ("arm_restarts", self.arm_restarts, ARM_PRESETS)):
             unknown = [a for a in chosen if a not in known]
             if unknown:
                 raise ValueError(f"{name}: unknown presets {unknown}; expected names of {sorted(known)}")
+
+
+def usable_views(observation, config: TrackerConfig) -> torch.Tensor:
+    """[V] bool: the views of ``observation`` with usable foreground (see
+    ``TrackerConfig.lost_min_pixels``)."""
+    fg = (observation.foreground > 0.5).flatten(1).sum(1)
+    area = observation.foreground[0].numel()
+    edges = observation.edges.flatten(1).amax(1) > 0
+    return (fg >= config.lost_min_pixels) & (fg <= config.lost_max_foreground * area) & edges
 
 
 class Tracker(Initialiser):
@@ -479,8 +483,6 @@ class Tracker(Initialiser):
                 fresh = self.recovery.restarted > starts        # a lost track searched afresh
                 if smooth is not None and pose is not before:
                     pose = polish(self.config, cost, smooth, pose, self.bounds)
-            if smooth is not None and not backward:   # limbs on their detections (refine.py)
-                pose = restart_limbs(self, observation, cost, smooth, pose)
             if pose is not searched:
                 moved = joint_gap_mm(*self.model(torch.stack([pose, searched])).joints)
             evaluations = cost.evaluations + (smooth.evaluations if smooth is not None else 0)
